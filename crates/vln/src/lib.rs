@@ -4,6 +4,10 @@
 //! Data flows one way: files -> graphs/annotations/features -> environment
 //! -> batches -> (network, elsewhere) -> actions -> trajectories -> metrics.
 
+pub mod check;
 pub mod error;
+pub mod features;
+pub mod geometry;
+pub mod graph;
 
 pub use error::{Error, Result};

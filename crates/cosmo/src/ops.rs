@@ -1,0 +1,78 @@
+//! Tensor ops the blocks share, each adding its multiply-accumulates to
+//! [`crate::cost`] from the shapes it runs on.
+
+use burn::nn::Linear;
+use burn::prelude::*;
+use burn::tensor::activation;
+
+/// Additive value for masked attention logits and action scores: large enough
+/// that exp() underflows to exactly 0, finite so that 0 * masked stays 0.
+pub const MASKED: f32 = -1.0e9;
+
+/// `linear` that counts rows x d_in x d_out MACs.
+pub fn linear<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
+    let [d_in, d_out] = layer.weight.dims();
+    let rows = x.shape().num_elements() / d_in.max(1);
+    crate::cost::add((rows * d_in * d_out) as u64);
+    layer.forward(x)
+}
+
+/// Batched matmul [.., m, k] x [.., k, n] that counts m*k*n per batch.
+pub fn matmul<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> Tensor<D> {
+    let da = a.dims();
+    let n = b.dims()[D - 1];
+    let batch: usize = da[..D - 2].iter().product();
+    crate::cost::add((batch * da[D - 2] * da[D - 1] * n) as u64);
+    a.matmul(b)
+}
+
+/// Depthwise causal convolution over time: x [B,T,E], w [E,K], bias [E]:
+/// y_t = bias + sum_k w[k] * x_(t-K+1+k), zeros before the start.
+pub fn causal_conv1d(x: Tensor<3>, w: Tensor<2>, bias: Tensor<1>) -> Tensor<3> {
+    let [b, t, e] = x.dims();
+    let k = w.dims()[1];
+    crate::cost::add((b * t * e * k) as u64);
+    let pad = Tensor::<3>::zeros([b, k - 1, e], &x.device());
+    let xp = Tensor::cat(vec![pad, x], 1);
+    let mut y = bias.reshape([1, 1, e]).expand([b, t, e]);
+    for j in 0..k {
+        let wj = w.clone().narrow(1, j, 1).reshape([1, 1, e]);
+        y = y + xp.clone().narrow(1, j, t) * wj;
+    }
+    y
+}
+
+/// Selective scan y [B,T,E] (see [`crate::scan`]); counts 3 MACs per (t, e, n):
+/// delta*A, delta*B*u and C.h.
+pub fn selective_scan(
+    u: Tensor<3>,
+    delta: Tensor<3>,
+    a: Tensor<2>,
+    b: Tensor<3>,
+    c: Tensor<3>,
+    d: Tensor<1>,
+) -> Tensor<3> {
+    let [bs, t, e] = u.dims();
+    let n = a.dims()[1];
+    crate::cost::add((3 * bs * t * e * n) as u64);
+    crate::scan::selective_scan(u, delta, a, b, c, d)
+}
+
+/// Final state h_T [B,E,N] of the scan; counts 2 MACs per (t, e, n).
+pub fn selective_scan_final_state(u: Tensor<3>, delta: Tensor<3>, a: Tensor<2>, b: Tensor<3>) -> Tensor<3> {
+    let [bs, t, e] = u.dims();
+    let n = a.dims()[1];
+    crate::cost::add((2 * bs * t * e * n) as u64);
+    crate::scan::selective_scan_final_state(u, delta, a, b)
+}
+
+/// Mean over dim 1 of x [B,S,D] restricted to mask [B,S] (true = valid).
+pub fn masked_mean(x: Tensor<3>, mask: Tensor<2, Bool>) -> Tensor<2> {
+    let m = mask.float().unsqueeze_dim::<3>(2);
+    let count = m.clone().sum_dim(1).clamp_min(1.0);
+    (x * m).sum_dim(1).div(count).squeeze_dim::<2>(1)
+}
+
+pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    activation::gelu(x)
+}
