@@ -1,3 +1,16 @@
 //! COSMO and DUET in burn: selective scans (fused, with hand-written
 //! backward), the encoders and heads of DESIGN §5, training and inference.
 pub mod scan;
+pub mod blocks;
+pub mod branch;
+pub mod config;
+pub mod cost;
+pub mod embed;
+pub mod error;
+pub mod heads;
+pub mod inputs;
+pub mod layout;
+pub mod model;
+pub mod node;
+pub mod ops;
+pub mod text;

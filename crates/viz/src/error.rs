@@ -30,9 +30,20 @@ pub enum Error {
 
 impl Error {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), source }
+        Error::Io {
+            path: path.into(),
+            source,
+        }
     }
-    pub fn invalid(what: impl Into<String>, key: impl Into<String>, msg: impl Into<String>) -> Self {
-        Error::Invalid { what: what.into(), key: key.into(), msg: msg.into() }
+    pub fn invalid(
+        what: impl Into<String>,
+        key: impl Into<String>,
+        msg: impl Into<String>,
+    ) -> Self {
+        Error::Invalid {
+            what: what.into(),
+            key: key.into(),
+            msg: msg.into(),
+        }
     }
 }

@@ -30,7 +30,10 @@ impl Floors {
 /// Assigns each viewpoint (given by its floor height in metres) to a floor.
 pub fn assign_floors(floor_z: &[f64]) -> Floors {
     if floor_z.is_empty() {
-        return Floors { of_node: vec![], height: vec![] };
+        return Floors {
+            of_node: vec![],
+            height: vec![],
+        };
     }
     let mut sorted: Vec<f64> = floor_z.to_vec();
     sorted.sort_by(f64::total_cmp);

@@ -35,12 +35,21 @@ impl Projection {
         let scale = (area.w / wx).min(area.h / wy);
         let left = area.x + (area.w - (max_x - min_x) * scale) / 2.0;
         let top = area.y + (area.h - (max_y - min_y) * scale) / 2.0;
-        Projection { min_x, max_y, scale, left, top }
+        Projection {
+            min_x,
+            max_y,
+            scale,
+            left,
+            top,
+        }
     }
 
     /// Picture position of the world point (x, y).
     pub fn project(&self, x: f64, y: f64) -> (f64, f64) {
-        (self.left + (x - self.min_x) * self.scale, self.top + (self.max_y - y) * self.scale)
+        (
+            self.left + (x - self.min_x) * self.scale,
+            self.top + (self.max_y - y) * self.scale,
+        )
     }
 }
 
@@ -51,7 +60,18 @@ mod tests {
     #[test]
     fn fit_centres_and_keeps_aspect() {
         // A 10 m x 5 m box in a 200 x 200 area: 20 px/m, 100 px tall, 50 px down.
-        let p = Projection::fit(-5.0, 5.0, 0.0, 5.0, Rect { x: 10.0, y: 20.0, w: 200.0, h: 200.0 });
+        let p = Projection::fit(
+            -5.0,
+            5.0,
+            0.0,
+            5.0,
+            Rect {
+                x: 10.0,
+                y: 20.0,
+                w: 200.0,
+                h: 200.0,
+            },
+        );
         assert_eq!(p.scale, 20.0);
         assert_eq!(p.project(-5.0, 5.0), (10.0, 70.0));
         assert_eq!(p.project(5.0, 0.0), (210.0, 170.0));

@@ -62,7 +62,11 @@ impl EpisodeScene {
                 return Err(bad("an edge", a.max(b)));
             }
         }
-        for (what, list) in [("the ground-truth path", &self.truth), ("the predicted path", &self.predicted), ("the goal set", &self.goals)] {
+        for (what, list) in [
+            ("the ground-truth path", &self.truth),
+            ("the predicted path", &self.predicted),
+            ("the goal set", &self.goals),
+        ] {
             if let Some(&i) = list.iter().find(|&&i| i >= n) {
                 return Err(bad(what, i));
             }

@@ -84,7 +84,10 @@ impl Svg {
 
 /// `points` attribute of a polyline/polygon.
 pub fn points(pts: &[(f64, f64)]) -> String {
-    pts.iter().map(|&(x, y)| format!("{},{}", num(x), num(y))).collect::<Vec<_>>().join(" ")
+    pts.iter()
+        .map(|&(x, y)| format!("{},{}", num(x), num(y)))
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 #[cfg(test)]

@@ -22,10 +22,17 @@ fn face(bold: bool) -> &'static ttf_parser::Face<'static> {
 pub fn text_width(s: &str, size: f64, bold: bool) -> f64 {
     let f = face(bold);
     let units = f.units_per_em() as f64;
-    let fallback = f.glyph_index('?').and_then(|g| f.glyph_hor_advance(g)).unwrap_or(0);
+    let fallback = f
+        .glyph_index('?')
+        .and_then(|g| f.glyph_hor_advance(g))
+        .unwrap_or(0);
     let total: u32 = s
         .chars()
-        .map(|c| f.glyph_index(c).and_then(|g| f.glyph_hor_advance(g)).unwrap_or(fallback) as u32)
+        .map(|c| {
+            f.glyph_index(c)
+                .and_then(|g| f.glyph_hor_advance(g))
+                .unwrap_or(fallback) as u32
+        })
         .sum();
     total as f64 * size / units
 }
@@ -36,7 +43,11 @@ pub fn wrap(s: &str, size: f64, bold: bool, max_width: f64) -> Vec<String> {
     let mut lines = Vec::new();
     let mut cur = String::new();
     for word in s.split_whitespace() {
-        let candidate = if cur.is_empty() { word.to_string() } else { format!("{cur} {word}") };
+        let candidate = if cur.is_empty() {
+            word.to_string()
+        } else {
+            format!("{cur} {word}")
+        };
         if !cur.is_empty() && text_width(&candidate, size, bold) > max_width {
             lines.push(std::mem::replace(&mut cur, word.to_string()));
         } else {
@@ -68,7 +79,10 @@ mod tests {
         assert!(lines.len() > 2);
         assert_eq!(lines.join(" "), s);
         for l in &lines {
-            assert!(text_width(l, 14.0, false) <= 120.0 || !l.contains(' '), "{l}");
+            assert!(
+                text_width(l, 14.0, false) <= 120.0 || !l.contains(' '),
+                "{l}"
+            );
         }
     }
 }

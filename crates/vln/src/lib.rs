@@ -5,9 +5,13 @@
 //! -> batches -> (network, elsewhere) -> actions -> trajectories -> metrics.
 
 pub mod check;
+pub mod tokenizer;
 pub mod error;
 pub mod features;
 pub mod geometry;
 pub mod graph;
+pub mod metrics;
+pub mod preds;
+pub mod synth;
 
 pub use error::{Error, Result};

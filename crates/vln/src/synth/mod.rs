@@ -21,7 +21,7 @@ pub mod write;
 use rayon::prelude::*;
 
 pub use house::House;
-pub use render::{Embeddings, ObjectFeatures};
+pub use render::{Embeddings, ObjectRows};
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct SynthConfig {
@@ -120,7 +120,7 @@ impl SynthWorld {
     pub fn view_features(&self, house: usize, vp: usize) -> Vec<f32> {
         render::view_features(&self.embeddings, &self.houses[house], vp, self.config.seed)
     }
-    pub fn object_features(&self, house: usize, vp: usize) -> ObjectFeatures {
+    pub fn object_features(&self, house: usize, vp: usize) -> ObjectRows {
         render::object_features(&self.embeddings, &self.houses[house], vp, self.config.seed)
     }
 }

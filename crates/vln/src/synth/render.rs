@@ -16,7 +16,7 @@
 use rand::Rng;
 
 use super::house::{hdist, heading_to, House};
-use super::objects::{Concept, CATEGORIES, N_CONCEPTS};
+use super::objects::{Concept, N_CONCEPTS};
 use super::rng::{mix, stream};
 
 pub const VIEWS: usize = 36;
@@ -201,7 +201,7 @@ pub fn view_features(emb: &Embeddings, house: &House, vp: usize, seed: u64) -> V
 
     let mut out = vec![0f32; VIEWS * row];
     for ix in 0..VIEWS {
-        let (h, e) = view_angles(ix);
+        let h = view_angles(ix).0;
         let (f, logits) = out[ix * row..(ix + 1) * row].split_at_mut(fd);
         axpy(f, 1.0, emb.concept(Concept::Room(room.kind)));
         add_logit(emb, logits, Concept::Room(room.kind), 0.8);
@@ -214,7 +214,6 @@ pub fn view_features(emb: &Embeddings, house: &House, vp: usize, seed: u64) -> V
         axpy(f, ce, emb.concept(Concept::Ceiling));
         axpy(f, h.cos() as f32, &wall[..fd]);
         axpy(f, h.sin() as f32, &wall[fd..]);
-        let _ = e;
         for &o in &objects {
             let ob = &house.objects[o];
             if let Some(b) = project(v.pos, ix, ob.pos, ob.size) {
@@ -245,7 +244,7 @@ pub fn view_features(emb: &Embeddings, house: &House, vp: usize, seed: u64) -> V
 
 /// Object features of a viewpoint (REVERIE layout), at most MAX_OBJECTS.
 #[derive(Clone, Debug, Default)]
-pub struct ObjectFeatures {
+pub struct ObjectRows {
     /// (n, feature_dim + logit_dim) row-major.
     pub feats: Vec<f32>,
     /// (n, 2): absolute heading and elevation (radians) of the object centre.
@@ -257,12 +256,12 @@ pub struct ObjectFeatures {
     pub obj_ids: Vec<u32>,
 }
 
-pub fn object_features(emb: &Embeddings, house: &House, vp: usize, seed: u64) -> ObjectFeatures {
+pub fn object_features(emb: &Embeddings, house: &House, vp: usize, seed: u64) -> ObjectRows {
     let row = emb.row_dim();
     let v = &house.viewpoints[vp];
     let house_key = mix(house.scan.bytes().fold(0u64, |h, b| mix(h ^ b as u64)));
     let mut rng = stream(seed ^ house_key, 4, vp as u64);
-    let mut out = ObjectFeatures::default();
+    let mut out = ObjectRows::default();
     for seen in seen_objects(house, vp).into_iter().take(MAX_OBJECTS) {
         let o = &house.objects[seen.obj];
         let best = seen.views.iter().max_by(|a, b| (a.1[2] * a.1[3]).total_cmp(&(b.1[2] * b.1[3]))).expect("non-empty");
@@ -282,9 +281,4 @@ pub fn object_features(emb: &Embeddings, house: &House, vp: usize, seed: u64) ->
         out.obj_ids.push(o.id);
     }
     out
-}
-
-/// Category of an object as a class index, for tests.
-pub fn n_categories() -> usize {
-    CATEGORIES.len()
 }

@@ -1,0 +1,134 @@
+//! Prediction files. Two formats are read: the official one
+//! (`{"instr_id", "trajectory": [[vp, heading, elevation], ..], "predObjId"?}`)
+//! and DUET's (`{"instr_id", "trajectory": [[vp, ..], ..] per action,
+//! "pred_objid"?}`); the official one is written, atomically.
+
+use std::io::Write;
+use std::path::Path;
+
+use serde::Serialize;
+use serde_json::Value;
+
+use crate::metrics::ground_truth::id_text;
+use crate::{Error, Result};
+
+/// One recorded position; heading/elevation are absent in DUET's format.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrajPoint {
+    pub viewpoint: String,
+    pub heading: Option<f64>,
+    pub elevation: Option<f64>,
+}
+
+/// One agent's prediction for one instruction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
+    pub instr_id: String,
+    pub trajectory: Vec<TrajPoint>,
+    /// REVERIE: the predicted object id, as text.
+    pub pred_obj_id: Option<String>,
+}
+
+impl Prediction {
+    /// Viewpoints visited in order, consecutive repeats (turns) collapsed.
+    pub fn viewpoints(&self) -> Vec<&str> {
+        let mut out: Vec<&str> = Vec::with_capacity(self.trajectory.len());
+        for p in &self.trajectory {
+            if out.last() != Some(&p.viewpoint.as_str()) {
+                out.push(&p.viewpoint);
+            }
+        }
+        out
+    }
+}
+
+fn bad(file: &Path, key: String, msg: &str) -> Error {
+    Error::invalid(file, key, msg)
+}
+
+fn parse_step(file: &Path, id: &str, k: usize, v: &Value, out: &mut Vec<TrajPoint>) -> Result<()> {
+    let key = || format!("{id} trajectory[{k}]");
+    let arr = v.as_array().ok_or_else(|| bad(file, key(), "expected an array ([vp, heading, elevation] or [vp, ..])"))?;
+    match arr.as_slice() {
+        [Value::String(vp), h, e] if h.is_number() && e.is_number() => {
+            out.push(TrajPoint { viewpoint: vp.clone(), heading: h.as_f64(), elevation: e.as_f64() });
+        }
+        list if list.iter().all(Value::is_string) => {
+            out.extend(list.iter().map(|s| TrajPoint { viewpoint: s.as_str().unwrap().to_string(), heading: None, elevation: None }));
+        }
+        _ => return Err(bad(file, key(), "expected [viewpoint, heading, elevation] or a list of viewpoint ids")),
+    }
+    Ok(())
+}
+
+/// Parses prediction text in either format; `file` names it in errors.
+pub fn parse_predictions(file: &Path, text: &str) -> Result<Vec<Prediction>> {
+    let raw: Vec<Value> = serde_json::from_str(text).map_err(|e| Error::json(file, e))?;
+    let mut out = Vec::with_capacity(raw.len());
+    for (k, item) in raw.iter().enumerate() {
+        let obj = item.as_object().ok_or_else(|| bad(file, format!("item #{k}"), "expected an object"))?;
+        let instr_id = obj
+            .get("instr_id")
+            .and_then(id_text)
+            .ok_or_else(|| bad(file, format!("item #{k} field instr_id"), "expected a string id"))?;
+        let steps = obj
+            .get("trajectory")
+            .and_then(Value::as_array)
+            .ok_or_else(|| bad(file, format!("{instr_id} field trajectory"), "expected an array"))?;
+        let mut trajectory = Vec::with_capacity(steps.len());
+        for (s, v) in steps.iter().enumerate() {
+            parse_step(file, &instr_id, s, v, &mut trajectory)?;
+        }
+        let pred_obj_id = match obj.get("predObjId").or_else(|| obj.get("pred_objid")) {
+            None | Some(Value::Null) => None,
+            Some(v) => Some(id_text(v).ok_or_else(|| bad(file, format!("{instr_id} field predObjId"), "expected an object id"))?),
+        };
+        out.push(Prediction { instr_id, trajectory, pred_obj_id });
+    }
+    Ok(out)
+}
+
+/// Reads a prediction file in either format.
+pub fn read_predictions(file: &Path) -> Result<Vec<Prediction>> {
+    let text = std::fs::read_to_string(file).map_err(|e| Error::io(file, e))?;
+    parse_predictions(file, &text)
+}
+
+#[derive(Serialize)]
+struct Official<'a> {
+    instr_id: &'a str,
+    trajectory: Vec<(&'a str, f64, f64)>,
+    #[serde(rename = "predObjId", skip_serializing_if = "Option::is_none")]
+    pred_obj_id: Option<Value>,
+}
+
+/// Writes predictions in the official submission format (missing headings
+/// and elevations are written as 0). Numeric object ids stay numbers.
+pub fn write_official(file: &Path, preds: &[Prediction]) -> Result<()> {
+    let rows: Vec<Official> = preds
+        .iter()
+        .map(|p| Official {
+            instr_id: &p.instr_id,
+            trajectory: p.trajectory.iter().map(|t| (t.viewpoint.as_str(), t.heading.unwrap_or(0.0), t.elevation.unwrap_or(0.0))).collect(),
+            pred_obj_id: p.pred_obj_id.as_ref().map(|o| o.parse::<i64>().map(Value::from).unwrap_or_else(|_| Value::from(o.as_str()))),
+        })
+        .collect();
+    let bytes = serde_json::to_vec(&rows).map_err(|e| Error::json(file, e))?;
+    write_atomic(file, &bytes)
+}
+
+/// Writes `bytes` to a temporary file next to `file`, then renames it over.
+pub fn write_atomic(file: &Path, bytes: &[u8]) -> Result<()> {
+    let name = file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = file.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+    let res = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, file)
+    })();
+    res.map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::io(file, e)
+    })
+}

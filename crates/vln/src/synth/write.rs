@@ -1,0 +1,253 @@
+//! Writes a [`SynthWorld`] as a dataset folder in the real formats (see
+//! `crate::check` for the layout). Every file is written to a temporary
+//! sibling and renamed into place.
+
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+use serde_json::{json, Value};
+
+use super::render::{seen_objects, ObjectRows};
+use super::{Split, SynthItem, SynthWorld, SPLITS};
+use crate::error::{Error, Result};
+use crate::features::{self, feature_key, write_object_features, write_view_features};
+
+/// What [`write_world`] wrote.
+#[derive(Clone, Debug, Default)]
+pub struct WriteSummary {
+    pub scans: usize,
+    pub viewpoints: usize,
+    pub r2r: Vec<(Split, usize)>,
+    pub reverie: Vec<(Split, usize)>,
+    pub bbox_files: usize,
+    pub view_datasets: usize,
+    pub object_datasets: usize,
+}
+
+pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::io(path, e)
+    })
+}
+
+fn write_json(path: &Path, v: &Value) -> Result<()> {
+    let text = serde_json::to_vec(v).map_err(|e| Error::json(path, e))?;
+    atomic_write(path, &text)
+}
+
+fn mkdir(p: &Path) -> Result<()> {
+    std::fs::create_dir_all(p).map_err(|e| Error::io(p, e))
+}
+
+/// The connectivity JSON of a house: identity rotation, camera position in
+/// the translation column, line of sight in `visible`, edges in `unobstructed`.
+pub fn connectivity_json(world: &SynthWorld, h: usize) -> Value {
+    let house = &world.houses[h];
+    let n = house.n();
+    Value::Array(
+        (0..n)
+            .map(|i| {
+                let v = &house.viewpoints[i];
+                let [x, y, z] = v.pos;
+                json!({
+                    "image_id": v.id,
+                    "pose": [1.0, 0.0, 0.0, x, 0.0, 1.0, 0.0, y, 0.0, 0.0, 1.0, z, 0.0, 0.0, 0.0, 1.0],
+                    "included": true,
+                    "visible": (0..n).map(|j| house.visible(i, j)).collect::<Vec<_>>(),
+                    "unobstructed": (0..n).map(|j| house.adj[i].contains(&j)).collect::<Vec<_>>(),
+                    "height": v.height,
+                })
+            })
+            .collect(),
+    )
+}
+
+fn ids(world: &SynthWorld, it: &SynthItem) -> Vec<String> {
+    let house = &world.houses[it.house];
+    let path: &[usize] = if it.split == Split::Test { &it.path[..1] } else { &it.path };
+    path.iter().map(|&v| house.viewpoints[v].id.clone()).collect()
+}
+
+pub fn r2r_json(world: &SynthWorld, split: Split) -> Value {
+    Value::Array(
+        world
+            .r2r_split(split)
+            .map(|it| {
+                let scan = &world.houses[it.house].scan;
+                let mut o = json!({
+                    "scan": scan, "path_id": it.path_id, "path": ids(world, it),
+                    "heading": it.heading, "instructions": it.instructions,
+                });
+                if split != Split::Test {
+                    o["distance"] = json!(it.distance);
+                }
+                o
+            })
+            .collect(),
+    )
+}
+
+pub fn reverie_json(world: &SynthWorld, split: Split) -> Value {
+    Value::Array(
+        world
+            .reverie_split(split)
+            .map(|it| {
+                let house = &world.houses[it.house];
+                let obj = house.objects[it.target.expect("REVERIE items have targets")].id;
+                if split == Split::Test {
+                    // REVERIE's test file hides the target and the path id.
+                    json!({"id": it.path_id.to_string(), "scan": house.scan, "path": ids(world, it),
+                           "heading": it.heading, "instructions": it.instructions})
+                } else {
+                    json!({"id": format!("{}_{obj}", it.path_id), "path_id": it.path_id, "scan": house.scan,
+                           "path": ids(world, it), "heading": it.heading, "objId": obj,
+                           "instructions": it.instructions})
+                }
+            })
+            .collect(),
+    )
+}
+
+/// `{vp: {objId: {name, visible_pos, bbox2d}}}` for one viewpoint.
+pub fn bbox_json(world: &SynthWorld, h: usize, vp: usize) -> Value {
+    let house = &world.houses[h];
+    let mut objs = serde_json::Map::new();
+    for s in seen_objects(house, vp) {
+        let o = &house.objects[s.obj];
+        objs.insert(
+            o.id.to_string(),
+            json!({
+                "name": super::objects::CATEGORIES[o.category].name,
+                "visible_pos": s.views.iter().map(|v| v.0).collect::<Vec<_>>(),
+                "bbox2d": s.views.iter().map(|v| v.1.map(|x| x as i64)).collect::<Vec<_>>(),
+            }),
+        );
+    }
+    let mut m = serde_json::Map::new();
+    m.insert(house.viewpoints[vp].id.clone(), Value::Object(objs));
+    Value::Object(m)
+}
+
+fn to_store_rows(world: &SynthWorld, rows: ObjectRows) -> features::ObjectFeatures {
+    let fd = world.embeddings.feature_dim;
+    let ld = world.embeddings.logit_dim;
+    let row = fd + ld;
+    let (mut feats, mut logits) = (Vec::new(), Vec::new());
+    for r in rows.feats.chunks_exact(row) {
+        feats.extend_from_slice(&r[..fd]);
+        logits.extend_from_slice(&r[fd..]);
+    }
+    features::ObjectFeatures {
+        feats,
+        logits: (ld > 0).then_some(logits),
+        directions: rows.directions,
+        sizes: rows.sizes,
+        bboxes: rows.bboxes,
+        obj_ids: rows.obj_ids.iter().map(|i| i.to_string()).collect(),
+    }
+}
+
+/// The folder's README: what was generated, with the seed and the counts.
+fn readme(world: &SynthWorld, s: &WriteSummary) -> String {
+    let c = &world.config;
+    let mut t = format!(
+        "# Synthetic VLN world\n\nGenerated by `cosmo synth --houses {} --seed {} --feature-dim {}` \
+         (logit width {}). Houses are procedurally generated (rooms along hallways on one or two \
+         floors, ~2 m viewpoint grids, doors, objects with colour/material/size); view features are \
+         composed from fixed concept embeddings plus noise; instructions are generated from the \
+         path geometry and the objects along it.\n\n",
+        c.houses, c.seed, c.feature_dim, c.logit_dim
+    );
+    t += &format!("- scans: {} ({} viewpoints)\n", s.scans, s.viewpoints);
+    let hs = |sp: Split| world.house_split.iter().filter(|&&x| x == sp).count();
+    t += &format!(
+        "- houses: {} train (also val_seen), {} val_unseen, {} test\n",
+        hs(Split::Train),
+        hs(Split::ValUnseen),
+        hs(Split::Test)
+    );
+    for (name, list) in [("R2R", &s.r2r), ("REVERIE", &s.reverie)] {
+        let parts: Vec<String> = list.iter().map(|(sp, n)| format!("{} {n}", sp.name())).collect();
+        t += &format!("- {name} paths: {} ({} instructions each)\n", parts.join(", "), c.instructions_per_path);
+    }
+    t += &format!(
+        "- REVERIE/BBox: {} files; features/views.hdf5: {} datasets; features/objects.hdf5: {} datasets\n",
+        s.bbox_files, s.view_datasets, s.object_datasets
+    );
+    t
+}
+
+/// Writes the whole folder. Feature files follow DUET's layout, which fixes
+/// the width at 768 (+1000 logits); other widths are for in-process use.
+pub fn write_world(world: &SynthWorld, dir: &Path) -> Result<WriteSummary> {
+    let (fd, ld) = (world.embeddings.feature_dim, world.embeddings.logit_dim);
+    if fd != features::FEAT_DIM || !(ld == 0 || ld == features::LOGIT_DIM) {
+        return Err(Error::invalid(
+            dir.join("features"),
+            "feature_dim",
+            format!(
+                "{fd}+{ld}: feature files hold {} columns, optionally followed by {} logits; other widths are available in-process only",
+                features::FEAT_DIM,
+                features::LOGIT_DIM
+            ),
+        ));
+    }
+    let conn = dir.join("connectivity");
+    let bbox_dir = dir.join("REVERIE").join("BBox");
+    for d in [&conn, &dir.join("R2R"), &bbox_dir, &dir.join("features")] {
+        mkdir(d)?;
+    }
+    let mut s = WriteSummary { scans: world.houses.len(), ..Default::default() };
+    (0..world.houses.len()).into_par_iter().try_for_each(|h| {
+        let house = &world.houses[h];
+        write_json(&conn.join(format!("{}_connectivity.json", house.scan)), &connectivity_json(world, h))?;
+        (0..house.n()).try_for_each(|v| {
+            write_json(&bbox_dir.join(format!("{}_{}.json", house.scan, house.viewpoints[v].id)), &bbox_json(world, h, v))
+        })
+    })?;
+    s.viewpoints = world.houses.iter().map(|h| h.n()).sum();
+    s.bbox_files = s.viewpoints;
+    let scans: String = world.houses.iter().map(|h| format!("{}\n", h.scan)).collect();
+    atomic_write(&conn.join("scans.txt"), scans.as_bytes())?;
+    for sp in SPLITS {
+        let r = r2r_json(world, sp);
+        s.r2r.push((sp, r.as_array().map_or(0, Vec::len)));
+        write_json(&dir.join("R2R").join(format!("R2R_{}.json", sp.name())), &r)?;
+        let r = reverie_json(world, sp);
+        s.reverie.push((sp, r.as_array().map_or(0, Vec::len)));
+        write_json(&dir.join("REVERIE").join(format!("REVERIE_{}.json", sp.name())), &r)?;
+    }
+    let keys: Vec<(usize, usize)> =
+        world.houses.iter().enumerate().flat_map(|(h, house)| (0..house.n()).map(move |v| (h, v))).collect();
+    let views: Vec<(String, Vec<f32>)> = keys
+        .par_iter()
+        .map(|&(h, v)| (feature_key(&world.houses[h].scan, &world.houses[h].viewpoints[v].id), world.view_features(h, v)))
+        .collect();
+    s.view_datasets = write_view_features(&dir.join("features").join("views.hdf5"), fd + ld, views)?;
+    let objs: Vec<(String, features::ObjectFeatures)> = keys
+        .par_iter()
+        .map(|&(h, v)| {
+            let key = feature_key(&world.houses[h].scan, &world.houses[h].viewpoints[v].id);
+            (key, to_store_rows(world, world.object_features(h, v)))
+        })
+        .collect();
+    s.object_datasets = objs.iter().filter(|o| !o.1.is_empty()).count();
+    write_object_features(&dir.join("features").join("objects.hdf5"), objs.iter().map(|(k, o)| (k, o)))?;
+    atomic_write(&dir.join("README.md"), readme(world, &s).as_bytes())?;
+    Ok(s)
+}
+
+/// The files [`write_world`] produces, relative to the folder.
+pub fn expected_files() -> Vec<PathBuf> {
+    let mut v = vec![PathBuf::from("connectivity/scans.txt"), "features/views.hdf5".into(), "features/objects.hdf5".into()];
+    for sp in SPLITS {
+        v.push(format!("R2R/R2R_{}.json", sp.name()).into());
+        v.push(format!("REVERIE/REVERIE_{}.json", sp.name()).into());
+    }
+    v.push("README.md".into());
+    v
+}
