@@ -185,3 +185,123 @@ impl MapBatch {
         self.kinds[b * g..(b + 1) * g].iter().position(|k| *k == NodeKind::Current).expect("validated: one Current node")
     }
 }
+
+/// Pads each row of a [batch * old * width] vector to [batch * new * width] with `fill`.
+fn pad_rows<T: Clone>(v: &[T], batch: usize, old: usize, new: usize, width: usize, fill: T) -> Vec<T> {
+    let mut out = Vec::with_capacity(batch * new * width);
+    for r in 0..batch {
+        out.extend_from_slice(&v[r * old * width..(r + 1) * old * width]);
+        out.extend(std::iter::repeat_n(fill.clone(), (new - old) * width));
+    }
+    out
+}
+
+fn stack<T: Clone>(parts: impl Iterator<Item = Vec<T>>) -> Vec<T> {
+    parts.flatten().collect()
+}
+
+impl TextBatch {
+    /// The same batch padded to `len` tokens (id 0, masked).
+    pub fn padded_to(&self, len: usize) -> Self {
+        assert!(len >= self.len, "cannot pad {} tokens down to {len}", self.len);
+        Self {
+            batch: self.batch,
+            len,
+            ids: pad_rows(&self.ids, self.batch, self.len, len, 1, 0),
+            mask: pad_rows(&self.mask, self.batch, self.len, len, 1, false),
+        }
+    }
+
+    /// Rows of several batches in one, padded to the longest.
+    pub fn concat(parts: &[Self]) -> Self {
+        let len = parts.iter().map(|p| p.len).max().unwrap_or(0);
+        let padded: Vec<Self> = parts.iter().map(|p| p.padded_to(len)).collect();
+        Self {
+            batch: parts.iter().map(|p| p.batch).sum(),
+            len,
+            ids: stack(padded.iter().map(|p| p.ids.clone())),
+            mask: stack(padded.iter().map(|p| p.mask.clone())),
+        }
+    }
+}
+
+impl PanoBatch {
+    /// The same batch padded to `tokens` tokens (zeros, masked).
+    pub fn padded_to(&self, tokens: usize) -> Self {
+        let (b, v) = (self.batch, self.tokens);
+        assert!(tokens >= v, "cannot pad {v} tokens down to {tokens}");
+        let mut local_pos = Vec::with_capacity(b * (tokens + 1) * 14);
+        for r in 0..b {
+            local_pos.extend_from_slice(&self.local_pos[r * (v + 1) * 14..(r + 1) * (v + 1) * 14]);
+            local_pos.extend(std::iter::repeat_n(0.0, (tokens - v) * 14));
+        }
+        Self {
+            batch: b,
+            tokens,
+            feat_dim: self.feat_dim,
+            feats: pad_rows(&self.feats, b, v, tokens, self.feat_dim, 0.0),
+            loc: pad_rows(&self.loc, b, v, tokens, 7, 0.0),
+            nav_types: pad_rows(&self.nav_types, b, v, tokens, 1, 0),
+            mask: pad_rows(&self.mask, b, v, tokens, 1, false),
+            cand_map_token: pad_rows(&self.cand_map_token, b, v, tokens, 1, -1),
+            local_pos,
+        }
+    }
+
+    pub fn concat(parts: &[Self]) -> Self {
+        let tokens = parts.iter().map(|p| p.tokens).max().unwrap_or(0);
+        let padded: Vec<Self> = parts.iter().map(|p| p.padded_to(tokens)).collect();
+        Self {
+            batch: parts.iter().map(|p| p.batch).sum(),
+            tokens,
+            feat_dim: parts.first().map_or(0, |p| p.feat_dim),
+            feats: stack(padded.iter().map(|p| p.feats.clone())),
+            loc: stack(padded.iter().map(|p| p.loc.clone())),
+            nav_types: stack(padded.iter().map(|p| p.nav_types.clone())),
+            mask: stack(padded.iter().map(|p| p.mask.clone())),
+            cand_map_token: stack(padded.iter().map(|p| p.cand_map_token.clone())),
+            local_pos: stack(padded.iter().map(|p| p.local_pos.clone())),
+        }
+    }
+}
+
+impl MapBatch {
+    /// The same batch padded to `tokens` tokens (`Pad`, zeros).
+    pub fn padded_to(&self, tokens: usize) -> Self {
+        let (b, g) = (self.batch, self.tokens);
+        assert!(tokens >= g, "cannot pad {g} tokens down to {tokens}");
+        let mut dist = Vec::with_capacity(b * tokens * tokens);
+        for r in 0..b {
+            for i in 0..tokens {
+                for j in 0..tokens {
+                    dist.push(if i < g && j < g { self.dist[(r * g + i) * g + j] } else { 0.0 });
+                }
+            }
+        }
+        Self {
+            batch: b,
+            tokens,
+            kinds: pad_rows(&self.kinds, b, g, tokens, 1, NodeKind::Pad),
+            node_ids: pad_rows(&self.node_ids, b, g, tokens, 1, -1),
+            ghost_observers: pad_rows(&self.ghost_observers, b, g, tokens, 1, Vec::new()),
+            pos: pad_rows(&self.pos, b, g, tokens, 7, 0.0),
+            step_ids: pad_rows(&self.step_ids, b, g, tokens, 1, 0),
+            dist,
+        }
+    }
+
+    pub fn concat(parts: &[Self]) -> Self {
+        let tokens = parts.iter().map(|p| p.tokens).max().unwrap_or(0);
+        let padded: Vec<Self> = parts.iter().map(|p| p.padded_to(tokens)).collect();
+        Self {
+            batch: parts.iter().map(|p| p.batch).sum(),
+            tokens,
+            kinds: stack(padded.iter().map(|p| p.kinds.clone())),
+            node_ids: stack(padded.iter().map(|p| p.node_ids.clone())),
+            ghost_observers: stack(padded.iter().map(|p| p.ghost_observers.clone())),
+            pos: stack(padded.iter().map(|p| p.pos.clone())),
+            step_ids: stack(padded.iter().map(|p| p.step_ids.clone())),
+            dist: stack(padded.iter().map(|p| p.dist.clone())),
+        }
+    }
+}

@@ -14,3 +14,4 @@ pub mod model;
 pub mod node;
 pub mod ops;
 pub mod text;
+pub mod probe;

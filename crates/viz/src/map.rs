@@ -283,7 +283,7 @@ fn draw_header(svg: &mut Svg, scene: &EpisodeScene) {
 
 fn draw_legend(svg: &mut Svg, scene: &EpisodeScene, y: f64) {
     let mut x = MARGIN;
-    let mut item = |svg: &mut Svg, x: &mut f64, s: &str| {
+    let item = |svg: &mut Svg, x: &mut f64, s: &str| {
         text(svg, *x + 30.0, y + 5.0, s, 13.0, false, MUTED, "start");
         *x += 30.0 + crate::text::text_width(s, 13.0, false) + 26.0;
     };

@@ -336,7 +336,7 @@ impl Builder<'_> {
             let category = if k < pool.len() && !chance(self.rng, 0.15) { pool[k] } else { *pick(self.rng, &cats) };
             let cat = &CATEGORIES[category];
             let size = if chance(self.rng, 0.2) { Some(0) } else if chance(self.rng, 0.25) { Some(1) } else { None };
-            let scale = match size {
+            let scale: f64 = match size {
                 Some(0) => 0.7,
                 Some(_) => 1.4,
                 None => 1.0,

@@ -15,7 +15,7 @@ use rand::rngs::StdRng;
 use super::house::{hdist, heading_to, House};
 use super::objects::{Attributes, RoomKind, CATEGORIES, COLOURS, MATERIALS, ROOM_KINDS, SIZES};
 use super::render::{seen_objects, wrap};
-use super::rng::{chance, pick};
+use super::rng::{below, chance, pick};
 
 /// A phrase the parser recognised.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -156,12 +156,16 @@ const ATTR_ORDERS: [(bool, bool, bool); 7] = [
     (true, true, true),
 ];
 
+fn word(rng: &mut StdRng, xs: &[&'static str]) -> &'static str {
+    xs[below(rng, xs.len())]
+}
+
 fn room_name(rng: &mut StdRng, k: RoomKind) -> &'static str {
     // Canonical name most of the time, synonyms for variety.
     if chance(rng, 0.7) {
         k.name()
     } else {
-        pick(rng, k.names())
+        word(rng, k.names())
     }
 }
 
@@ -200,13 +204,13 @@ pub fn turn_of(rel: f64) -> Turn {
 
 fn turn_words(rng: &mut StdRng, t: Turn, first: bool) -> &'static str {
     match t {
-        Turn::Straight if first => pick(rng, &["walk forward", "go straight", "head straight ahead", "move forward", "walk straight"]),
-        Turn::Straight => pick(rng, &["continue straight", "keep going straight", "go straight ahead", "carry on forward", "walk straight"]),
-        Turn::SlightLeft => pick(rng, &["bear left", "veer left", "go slightly left", "turn slightly left"]),
-        Turn::SlightRight => pick(rng, &["bear right", "veer right", "go slightly right", "turn slightly right"]),
-        Turn::Left => pick(rng, &["turn left", "make a left", "take a left", "go left", "hang a left"]),
-        Turn::Right => pick(rng, &["turn right", "make a right", "take a right", "go right", "hang a right"]),
-        Turn::Around => pick(rng, &["turn around", "turn back around", "turn all the way around"]),
+        Turn::Straight if first => word(rng, &["walk forward", "go straight", "head straight ahead", "move forward", "walk straight"]),
+        Turn::Straight => word(rng, &["continue straight", "keep going straight", "go straight ahead", "carry on forward", "walk straight"]),
+        Turn::SlightLeft => word(rng, &["bear left", "veer left", "go slightly left", "turn slightly left"]),
+        Turn::SlightRight => word(rng, &["bear right", "veer right", "go slightly right", "turn slightly right"]),
+        Turn::Left => word(rng, &["turn left", "make a left", "take a left", "go left", "hang a left"]),
+        Turn::Right => word(rng, &["turn right", "make a right", "take a right", "go right", "hang a right"]),
+        Turn::Around => word(rng, &["turn around", "turn back around", "turn all the way around"]),
     }
 }
 
@@ -287,7 +291,7 @@ fn join(parts: &[String], rng: &mut StdRng) -> String {
             out += &capitalise(p);
             continue;
         }
-        match *pick(rng, &[". ", ", then ", " and ", ", ", ". Then "]) {
+        match word(rng, &[". ", ", then ", " and ", ", ", ". Then "]) {
             ". " => {
                 out += ". ";
                 out += &capitalise(p);
@@ -314,7 +318,7 @@ fn stop_phrase(house: &House, goal_obj: usize, rng: &mut StdRng, with_room: bool
         s += room_name(rng, house.rooms[o.room].kind);
     }
     if chance(rng, 0.2) {
-        s += pick(rng, &[" and wait there", " and stay there", ", that is your goal", " and you are done"]);
+        s += word(rng, &[" and wait there", " and stay there", ", that is your goal", " and you are done"]);
     }
     s
 }
@@ -369,12 +373,12 @@ pub fn r2r_instruction(house: &House, path: &[usize], heading: f64, goal_obj: us
         let style = *pick(rng, &[0, 0, 0, 1, 1, 2]);
         let mut parts: Vec<String> = Vec::new();
         if chance(rng, 0.1) {
-            parts.push(pick(rng, &["from where you are", "starting here", "okay"]).to_string());
+            parts.push(word(rng, &["from where you are", "starting here", "okay"]).to_string());
         }
         match style {
             2 => {
                 let k = house.rooms[house.objects[goal_obj].room].kind;
-                let go = pick(rng, &["go to the", "head to the", "walk to the", "find the", "make your way to the"]);
+                let go = word(rng, &["go to the", "head to the", "walk to the", "find the", "make your way to the"]);
                 parts.push(format!("{go} {}", room_name(rng, k)));
             }
             _ => {
@@ -388,9 +392,9 @@ pub fn r2r_instruction(house: &House, path: &[usize], heading: f64, goal_obj: us
                     let to = house.rooms[c.to_room].kind;
                     let mut s = String::new();
                     let motion = if c.climb > 0 {
-                        pick(rng, &["go up the stairs", "climb the stairs", "walk up the staircase", "take the stairs up"]).to_string()
+                        word(rng, &["go up the stairs", "climb the stairs", "walk up the staircase", "take the stairs up"]).to_string()
                     } else if c.climb < 0 {
-                        pick(rng, &["go down the stairs", "walk down the staircase", "take the stairs down", "head downstairs"]).to_string()
+                        word(rng, &["go down the stairs", "walk down the staircase", "take the stairs down", "head downstairs"]).to_string()
                     } else if from != to || c.from_room != c.to_room {
                         let tn = room_name(rng, to);
                         match *pick(rng, &[0, 1, 2, 3, 4]) {
@@ -415,7 +419,7 @@ pub fn r2r_instruction(house: &House, path: &[usize], heading: f64, goal_obj: us
                     }
                     if style == 0 && chance(rng, 0.55) {
                         if let Some(l) = landmark(house, path, c, goal_obj, rng) {
-                            let how = pick(rng, &["past the", "passing the", "by the", "going past the"]);
+                            let how = word(rng, &["past the", "passing the", "by the", "going past the"]);
                             s += &format!(" {how} {}", short_desc(house, l, rng));
                         }
                     }
@@ -467,9 +471,9 @@ pub fn reverie_instruction(house: &House, obj: usize, rng: &mut StdRng) -> Optio
         let rn = room_name(rng, room.kind);
         let floor = if two_floors && chance(rng, 0.6) {
             if room.floor == 0 {
-                pick(rng, &[" on the first floor", " downstairs", " on the ground floor", " on level 1"]).to_string()
+                word(rng, &[" on the first floor", " downstairs", " on the ground floor", " on level 1"]).to_string()
             } else {
-                pick(rng, &[" on the second floor", " upstairs", " on level 2", " on the upper floor"]).to_string()
+                word(rng, &[" on the second floor", " upstairs", " on level 2", " on the upper floor"]).to_string()
             }
         } else {
             String::new()
@@ -489,11 +493,11 @@ pub fn reverie_instruction(house: &House, obj: usize, rng: &mut StdRng) -> Optio
             .map(|(_, r)| {
                 let rd = describe(&r.attrs, r.category, false, chance(rng, 0.5), false);
                 let how = if r.pos[2] + 0.5 < o.pos[2] {
-                    *pick(rng, &["above the", "over the"])
+                    word(rng, &["above the", "over the"])
                 } else if hdist(r.pos, o.pos) < 1.5 {
-                    *pick(rng, &["next to the", "beside the", "near the"])
+                    word(rng, &["next to the", "beside the", "near the"])
                 } else {
-                    *pick(rng, &["across from the", "in the same room as the", "not far from the"])
+                    word(rng, &["across from the", "in the same room as the", "not far from the"])
                 };
                 format!(" {how} {rd}")
             })
@@ -504,9 +508,9 @@ pub fn reverie_instruction(house: &House, obj: usize, rng: &mut StdRng) -> Optio
             2 => format!("In the {rn}{floor}, {verb} {d}{rel}"),
             3 => format!(
                 "{} the {rn}{floor}, {verb} {d}{rel}, please",
-                pick(rng, &["Walk into", "Head over to", "Enter", "Please go into"])
+                word(rng, &["Walk into", "Head over to", "Enter", "Please go into"])
             ),
-            _ => format!("There is a {d} in the {rn}{floor}{rel}; {}", pick(rng, &["bring it to me", "clean it", "please touch it", "go and check it"])),
+            _ => format!("There is a {d} in the {rn}{floor}{rel}; {}", word(rng, &["bring it to me", "clean it", "please touch it", "go and check it"])),
         };
         let n = word_count(&text);
         if (4..=60).contains(&n) && resolve_reverie(house, &text) == Some(obj) {
