@@ -14,4 +14,6 @@ pub mod model;
 pub mod node;
 pub mod ops;
 pub mod text;
+pub mod train;
 pub mod probe;
+pub use burn;

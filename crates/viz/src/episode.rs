@@ -120,7 +120,7 @@ pub fn build_episode(ep: &Episode) -> Result<BuiltEpisode> {
                 vec![],
                 s.ne,
                 metrics,
-                "goal (success within 3 m)".to_string(),
+                "goal".to_string(),
             )
         }
         Some(t) => {
@@ -170,6 +170,11 @@ pub fn build_episode(ep: &Episode) -> Result<BuiltEpisode> {
         ItemScores::R2r(s) => s.sr > 0.5,
         ItemScores::Reverie(s) => s.sr > 0.5,
     };
+    let outcome_note = match (ep.target, success) {
+        (None, _) => format!("stopped {goal_distance:.1} m from the goal (success: < 3 m)"),
+        (Some(_), true) => "stopped where the target is visible".to_string(),
+        (Some(_), false) => format!("stopped {goal_distance:.1} m from the nearest goal viewpoint"),
+    };
     let scene = EpisodeScene {
         title: format!("{} · scan {}", ep.instr_id, g.scan()),
         nodes,
@@ -179,6 +184,7 @@ pub fn build_episode(ep: &Episode) -> Result<BuiltEpisode> {
         goals,
         goal_label,
         success: Some(success),
+        outcome_note,
         metrics,
         instruction: ep.instruction.to_string(),
     };

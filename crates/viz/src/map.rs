@@ -16,8 +16,74 @@ const INSTR_SIZE: f64 = 16.0;
 const INSTR_LINE: f64 = 22.0;
 const HEADER_H: f64 = 118.0;
 const PANEL_LABEL_H: f64 = 26.0;
-/// World padding (m) around the outermost viewpoints of a panel.
+/// World padding (m) around the outermost viewpoints of the house.
 const WORLD_PAD_M: f64 = 1.0;
+/// Room (m) kept around the paths and goals.
+const FOCUS_PAD_M: f64 = 2.5;
+/// Smallest window side (m), so a short path still shows its surroundings.
+const MIN_WINDOW_M: f64 = 14.0;
+
+/// The world box (x, y = min corner, w, h in metres) the panels show: the
+/// paths and goals with some room around them, at least `MIN_WINDOW_M` wide
+/// so a short path still shows the rooms around it, never beyond the house.
+fn world_window(scene: &EpisodeScene, floors: &Floors, shown: &[usize]) -> Rect {
+    let bbox = |it: &mut dyn Iterator<Item = usize>| {
+        let mut b = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for i in it {
+            let n = &scene.nodes[i];
+            b = (b.0.min(n.x), b.1.max(n.x), b.2.min(n.y), b.3.max(n.y));
+        }
+        (b.0 <= b.1).then_some(b)
+    };
+    let house = bbox(&mut (0..scene.nodes.len()).filter(|&i| shown.contains(&floors.of_node[i])));
+    let goals = scene.goal_nodes();
+    let focus = bbox(
+        &mut scene
+            .truth
+            .iter()
+            .chain(&scene.predicted)
+            .chain(&goals)
+            .copied(),
+    );
+    let Some(house) = house else {
+        return Rect {
+            x: 0.0,
+            y: 0.0,
+            w: 1.0,
+            h: 1.0,
+        };
+    };
+    let house = (
+        house.0 - WORLD_PAD_M,
+        house.1 + WORLD_PAD_M,
+        house.2 - WORLD_PAD_M,
+        house.3 + WORLD_PAD_M,
+    );
+    let Some(f) = focus else {
+        return Rect {
+            x: house.0,
+            y: house.2,
+            w: house.1 - house.0,
+            h: house.3 - house.2,
+        };
+    };
+    // One axis: pad the focus, widen it to the minimum, then pull it back
+    // inside the house where that does not cut into the padded focus.
+    let axis = |lo: f64, hi: f64, h_lo: f64, h_hi: f64| {
+        let (flo, fhi) = (lo - FOCUS_PAD_M, hi + FOCUS_PAD_M);
+        let extra = (MIN_WINDOW_M - (fhi - flo)).max(0.0) / 2.0;
+        let (wlo, whi) = (flo - extra, fhi + extra);
+        (wlo.max(h_lo).min(flo), whi.min(h_hi).max(fhi))
+    };
+    let (x0, x1) = axis(f.0, f.1, house.0, house.1);
+    let (y0, y1) = axis(f.2, f.3, house.2, house.3);
+    Rect {
+        x: x0,
+        y: y0,
+        w: x1 - x0,
+        h: y1 - y0,
+    }
+}
 
 /// Where everything goes; public so tests can check positions against it.
 #[derive(Debug, Clone)]
@@ -76,30 +142,9 @@ pub fn layout(scene: &EpisodeScene) -> crate::Result<MapLayout> {
     }
     shown.sort_unstable();
     shown.dedup();
-    // Upper floors first, as in a building section.
-    shown.reverse();
-
-    let in_shown: Vec<&crate::scene::MapNode> = scene
-        .nodes
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| shown.contains(&floors.of_node[*i]))
-        .map(|(_, n)| n)
-        .collect();
-    let (mut min_x, mut max_x, mut min_y, mut max_y) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for n in &in_shown {
-        min_x = min_x.min(n.x);
-        max_x = max_x.max(n.x);
-        min_y = min_y.min(n.y);
-        max_y = max_y.max(n.y);
-    }
-    if in_shown.is_empty() {
-        (min_x, max_x, min_y, max_y) = (0.0, 1.0, 0.0, 1.0);
-    }
-    min_x -= WORLD_PAD_M;
-    max_x += WORLD_PAD_M;
-    min_y -= WORLD_PAD_M;
-    max_y += WORLD_PAD_M;
+    let window = world_window(scene, &floors, &shown);
+    let (min_x, max_x, min_y, max_y) =
+        (window.x, window.x + window.w, window.y, window.y + window.h);
 
     let cols = shown.len().clamp(1, 2);
     let rows = shown.len().div_ceil(cols).max(1);
@@ -263,31 +308,38 @@ fn draw_header(svg: &mut Svg, scene: &EpisodeScene) {
             "middle",
         );
     }
-    let metrics: Vec<String> = scene
-        .metrics
-        .iter()
-        .map(|(k, v)| format!("{k} {v}"))
-        .collect();
-    text(
-        svg,
-        MARGIN,
-        64.0,
-        &metrics.join("    "),
-        BODY_SIZE,
-        false,
-        TEXT,
-        "start",
-    );
+    if !scene.outcome_note.is_empty() {
+        let right = WIDTH - MARGIN - crate::text::text_width("FAILURE", 15.0, true) - 34.0;
+        text(
+            svg,
+            right,
+            36.0,
+            &scene.outcome_note,
+            BODY_SIZE,
+            false,
+            MUTED,
+            "end",
+        );
+    }
+    // Metric names bold, values plain; whitespace runs collapse in SVG, so
+    // each piece is placed by its measured width.
+    let mut x = MARGIN;
+    for (k, v) in &scene.metrics {
+        text(svg, x, 64.0, k, BODY_SIZE, true, TEXT, "start");
+        x += crate::text::text_width(k, BODY_SIZE, true) + 5.0;
+        text(svg, x, 64.0, v, BODY_SIZE, false, TEXT, "start");
+        x += crate::text::text_width(v, BODY_SIZE, false) + 22.0;
+    }
     draw_legend(svg, scene, 96.0);
 }
 
 fn draw_legend(svg: &mut Svg, scene: &EpisodeScene, y: f64) {
     let mut x = MARGIN;
     let item = |svg: &mut Svg, x: &mut f64, s: &str| {
-        text(svg, *x + 30.0, y + 5.0, s, 13.0, false, MUTED, "start");
-        *x += 30.0 + crate::text::text_width(s, 13.0, false) + 26.0;
+        text(svg, *x + 38.0, y + 5.0, s, 13.0, false, MUTED, "start");
+        *x += 38.0 + crate::text::text_width(s, 13.0, false) + 24.0;
     };
-    line(svg, (x, y), (x + 24.0, y), EDGE, 1.5, None, "legend");
+    line(svg, (x, y), (x + 30.0, y), EDGE, 1.5, None, "legend");
     item(svg, &mut x, "navigation graph");
     line(
         svg,
@@ -310,9 +362,9 @@ fn draw_legend(svg: &mut Svg, scene: &EpisodeScene, y: f64) {
     );
     arrow(svg, (x, y), (x + 24.0, y));
     item(svg, &mut x, "agent, numbered by step");
-    start_marker(svg, (x + 12.0, y));
+    start_marker(svg, (x + 15.0, y));
     item(svg, &mut x, "start");
-    star(svg, (x + 12.0, y), 9.0);
+    star(svg, (x + 15.0, y), 9.0);
     let goal = if scene.goal_label.is_empty() {
         "goal"
     } else {
@@ -408,6 +460,60 @@ fn star(svg: &mut Svg, c: (f64, f64), r: f64) {
     );
 }
 
+/// "+3.4", "-2.9", and "0.0" rather than "-0.0".
+fn signed(v: f64) -> String {
+    if v.abs() < 0.05 {
+        "0.0".into()
+    } else {
+        format!("{v:+.1}")
+    }
+}
+
+/// A round-length bar in the panel's bottom-right corner: a reader's only
+/// way to turn the picture back into metres.
+fn scale_bar(svg: &mut Svg, panel: &Panel) {
+    let metres = [1.0, 2.0, 5.0, 10.0, 20.0, 50.0]
+        .into_iter()
+        .rev()
+        .find(|m| m * panel.proj.scale <= panel.rect.w / 5.0)
+        .unwrap_or(1.0);
+    let len = metres * panel.proj.scale;
+    let (x1, y) = (
+        panel.rect.x + panel.rect.w - 14.0,
+        panel.rect.y + panel.rect.h - 14.0,
+    );
+    let x0 = x1 - len;
+    let d = format!(
+        "M{},{} V{} H{} V{}",
+        num(x0),
+        num(y - 5.0),
+        num(y),
+        num(x1),
+        num(y - 5.0)
+    );
+    svg.element(
+        "path",
+        &[
+            ("class", "scale-bar".into()),
+            ("d", d),
+            ("fill", "none".into()),
+            ("stroke", MUTED.into()),
+            ("stroke-width", "1.5".into()),
+        ],
+        None,
+    );
+    text(
+        svg,
+        (x0 + x1) / 2.0,
+        y - 6.0,
+        &format!("{metres} m"),
+        12.0,
+        false,
+        MUTED,
+        "middle",
+    );
+}
+
 /// Splits a path into runs of consecutive nodes on one floor.
 fn runs_on_floor(path: &[usize], floors: &Floors, floor: usize) -> Vec<Vec<usize>> {
     let mut runs: Vec<Vec<usize>> = Vec::new();
@@ -451,10 +557,13 @@ fn polyline(
 fn draw_panel(svg: &mut Svg, scene: &EpisodeScene, lay: &MapLayout, panel: &Panel) {
     let floors = &lay.floors;
     let r = panel.rect;
-    svg.open_group(&[
-        ("class", "floor".into()),
-        ("data-floor", panel.floor.to_string()),
-    ]);
+    svg.open(
+        "g",
+        &[
+            ("class", "floor".into()),
+            ("data-floor", panel.floor.to_string()),
+        ],
+    );
     svg.element(
         "rect",
         &[
@@ -472,10 +581,10 @@ fn draw_panel(svg: &mut Svg, scene: &EpisodeScene, lay: &MapLayout, panel: &Pane
         "Single floor".to_string()
     } else {
         format!(
-            "Level {} of {} (floor at {:+.1} m)",
+            "Level {} of {} (floor at {} m)",
             panel.floor + 1,
             floors.count(),
-            floors.height[panel.floor]
+            signed(floors.height[panel.floor])
         )
     };
     text(
@@ -488,6 +597,28 @@ fn draw_panel(svg: &mut Svg, scene: &EpisodeScene, lay: &MapLayout, panel: &Pane
         MUTED,
         "start",
     );
+    scale_bar(svg, panel);
+    // Viewpoints outside the window are cut at the panel's edge.
+    let clip = format!("clip-floor-{}", panel.floor);
+    svg.open("clipPath", &[("id", clip.clone())]);
+    let body = Rect {
+        x: r.x + 1.0,
+        y: r.y + PANEL_LABEL_H,
+        w: r.w - 2.0,
+        h: r.h - PANEL_LABEL_H - 1.0,
+    };
+    svg.element(
+        "rect",
+        &[
+            ("x", num(body.x)),
+            ("y", num(body.y)),
+            ("width", num(body.w)),
+            ("height", num(body.h)),
+        ],
+        None,
+    );
+    svg.close("clipPath");
+    svg.open("g", &[("clip-path", format!("url(#{clip})"))]);
 
     let on = |n: usize| floors.of_node[n] == panel.floor;
     let at = |n: usize| panel.proj.project(scene.nodes[n].x, scene.nodes[n].y);
@@ -570,24 +701,34 @@ fn draw_panel(svg: &mut Svg, scene: &EpisodeScene, lay: &MapLayout, panel: &Pane
         label(svg, x + 9.0, y - 8.0, &s, PREDICTED, "step", "start");
     }
 
-    // Where a path changes floor, say which way and to which level.
-    for (path, colour, dy, anchor) in [
-        (&scene.predicted, PREDICTED, 20.0, "start"),
-        (&scene.truth, "#b35900", 34.0, "start"),
+    // Where a path changes floor, say which way and to which level; the
+    // truth's changes only where the agent did not make the same one.
+    let changes = |path: &[usize]| -> Vec<(usize, usize)> {
+        path.windows(2)
+            .filter(|w| floors.of_node[w[0]] != floors.of_node[w[1]])
+            .map(|w| (w[0], w[1]))
+            .collect()
+    };
+    let agent = changes(&scene.predicted);
+    let truth: Vec<_> = changes(&scene.truth)
+        .into_iter()
+        .filter(|c| !agent.contains(c))
+        .collect();
+    let both = agent.iter().any(|c| changes(&scene.truth).contains(c));
+    for (list, who, colour, dy) in [
+        (
+            &agent,
+            if both { "agent & truth" } else { "agent" },
+            PREDICTED,
+            22.0,
+        ),
+        (&truth, "truth", "#b35900", 38.0),
     ] {
-        for w in path.windows(2) {
-            let (fa, fb) = (floors.of_node[w[0]], floors.of_node[w[1]]);
-            if fa == fb {
-                continue;
-            }
-            let who = if std::ptr::eq(path, &scene.predicted) {
-                "agent"
-            } else {
-                "truth"
-            };
+        for &(a, b) in list.iter() {
+            let (fa, fb) = (floors.of_node[a], floors.of_node[b]);
             if fa == panel.floor {
                 let arrow = if fb > fa { "↑" } else { "↓" };
-                let (x, y) = at(w[0]);
+                let (x, y) = at(a);
                 label(
                     svg,
                     x + 9.0,
@@ -595,11 +736,11 @@ fn draw_panel(svg: &mut Svg, scene: &EpisodeScene, lay: &MapLayout, panel: &Pane
                     &format!("{who} {arrow} level {}", fb + 1),
                     colour,
                     "floor-change",
-                    anchor,
+                    "start",
                 );
             }
             if fb == panel.floor {
-                let (x, y) = at(w[1]);
+                let (x, y) = at(b);
                 label(
                     svg,
                     x + 9.0,
@@ -607,10 +748,11 @@ fn draw_panel(svg: &mut Svg, scene: &EpisodeScene, lay: &MapLayout, panel: &Pane
                     &format!("{who} from level {}", fa + 1),
                     colour,
                     "floor-change",
-                    anchor,
+                    "start",
                 );
             }
         }
     }
-    svg.close_group();
+    svg.close("g");
+    svg.close("g");
 }

@@ -32,6 +32,8 @@ pub struct EpisodeScene {
     pub goal_label: String,
     /// Success as the benchmark defines it; None when not known.
     pub success: Option<bool>,
+    /// Why it succeeded or failed, in words ("stopped 4.2 m from the goal").
+    pub outcome_note: String,
     /// Episode metrics as (name, formatted value), shown in the header in order.
     pub metrics: Vec<(String, String)>,
     pub instruction: String,

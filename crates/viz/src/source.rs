@@ -39,29 +39,15 @@ fn detect_task(file: &Path, items: &[Value]) -> Result<Task> {
     })
 }
 
-/// instr_id -> instruction, with ids formed as the evaluator forms them.
-fn instructions_of(task: Task, items: &[Value]) -> HashMap<String, String> {
+/// instr_id -> instruction text, from the dataset reader's episodes.
+fn instructions_of(task: Task, file: &Path, text: &str) -> Result<HashMap<String, String>> {
     let mut out = HashMap::new();
-    let key = if task == Task::Reverie {
-        "id"
-    } else {
-        "path_id"
-    };
-    for it in items {
-        let base = match it.get(key) {
-            Some(Value::String(s)) => s.clone(),
-            Some(Value::Number(n)) => n.to_string(),
-            _ => continue, // GroundTruth::from_json reports the malformed item.
-        };
-        if let Some(list) = it.get("instructions").and_then(Value::as_array) {
-            for (j, s) in list.iter().enumerate() {
-                if let Some(s) = s.as_str() {
-                    out.insert(format!("{base}_{j}"), s.trim().to_string());
-                }
-            }
+    for e in vln::annotations::parse_episodes(task, file, text)? {
+        for (j, s) in e.instructions.iter().enumerate() {
+            out.insert(format!("{}_{j}", e.base_id), s.trim().to_string());
         }
     }
-    out
+    Ok(out)
 }
 
 impl Sources {
@@ -79,7 +65,7 @@ impl Sources {
         })?;
         let task = detect_task(annotations, &items)?;
         let gt = GroundTruth::from_json(task, annotations, &text)?;
-        let instructions = instructions_of(task, &items);
+        let instructions = instructions_of(task, annotations, &text)?;
         let obj2vps = match (task, bboxes) {
             (Task::Reverie, None) => {
                 return Err(Error::invalid(

@@ -64,16 +64,18 @@ impl Svg {
         self.out.push('\n');
     }
 
-    pub fn open_group(&mut self, attrs: &[(&str, String)]) {
-        self.out.push_str("<g");
+    /// Opens a container element (`g`, `defs`, `clipPath`); close it with `close`.
+    pub fn open(&mut self, name: &str, attrs: &[(&str, String)]) {
+        self.out.push('<');
+        self.out.push_str(name);
         for (k, v) in attrs {
             let _ = write!(self.out, r#" {k}="{}""#, escape(v));
         }
         self.out.push_str(">\n");
     }
 
-    pub fn close_group(&mut self) {
-        self.out.push_str("</g>\n");
+    pub fn close(&mut self, name: &str) {
+        let _ = writeln!(self.out, "</{name}>");
     }
 
     pub fn finish(mut self) -> String {

@@ -4,14 +4,19 @@
 //! Data flows one way: files -> graphs/annotations/features -> environment
 //! -> batches -> (network, elsewhere) -> actions -> trajectories -> metrics.
 
+pub mod annotations;
+pub mod baselines;
 pub mod check;
 pub mod tokenizer;
+pub mod env;
 pub mod error;
+pub mod expert;
 pub mod features;
 pub mod geometry;
 pub mod graph;
 pub mod metrics;
 pub mod preds;
 pub mod synth;
+pub mod topo;
 
 pub use error::{Error, Result};

@@ -11,11 +11,12 @@
 
 use std::path::{Path, PathBuf};
 
+use tokenizers::decoders::wordpiece::WordPiece as WordPieceDecoder;
 use tokenizers::models::wordpiece::WordPiece;
 use tokenizers::normalizers::BertNormalizer;
 use tokenizers::pre_tokenizers::bert::BertPreTokenizer;
 use tokenizers::processors::bert::BertProcessing;
-use tokenizers::{Tokenizer, TruncationParams};
+use tokenizers::{AddedToken, Tokenizer, TruncationParams};
 
 use crate::error::{Error, Result};
 
@@ -59,7 +60,13 @@ impl InstrTokenizer {
             .with_post_processor(Some(BertProcessing::new(
                 ("[SEP]".into(), special.sep),
                 ("[CLS]".into(), special.cls),
-            )));
+            )))
+            .with_decoder(Some(WordPieceDecoder::new("##".into(), true)));
+        // As in HF's BertTokenizer: special tokens in the text stay whole, and
+        // decoding can skip them.
+        let specials: Vec<AddedToken> =
+            ["[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]"].iter().map(|t| AddedToken::from(*t, true)).collect();
+        inner.add_special_tokens(&specials);
         Self::finish(inner, path, special, MAX_INSTR_LEN)
     }
 

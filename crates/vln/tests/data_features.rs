@@ -25,7 +25,7 @@ fn pattern(k: i64, rows: usize, cols: usize) -> Vec<f32> {
     out
 }
 
-const KEYS: [&str; 2] = ["8194nk5LbLh_c9e8dc09263e4d0da77d16de0ecddd39", "8194nk5LbLh_0a8a3b7e2d7a4e8ab3b6f0e0f6b0c4d1"];
+const KEYS: [&str; 2] = ["8194nk5LbLH_c9e8dc09263e4d0da77d16de0ecddd39", "8194nk5LbLH_0a8a3b7e2d7a4e8ab3b6f0e0f6b0c4d1"];
 
 /// Bit-exact comparison that reports the first difference, not both vectors.
 #[track_caller]

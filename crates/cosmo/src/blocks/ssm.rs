@@ -59,7 +59,7 @@ impl SsmConfig {
         let dt = Tensor::<1>::random([e], Distribution::Uniform(0.0, 1.0), device).mul_scalar(hi - lo).add_scalar(lo).exp().clamp_min(1e-4);
         let dt_bias = (dt.clone().exp() - 1.0).log();
         dt_proj.bias = Some(Param::from_tensor(dt_bias));
-        let a = Tensor::<1>::arange(1..n as i64 + 1, device).float().log().reshape([1, n]).expand([e, n]);
+        let a = Tensor::<1, Int>::arange(1..n as i64 + 1, device).float().log().reshape([1, n]).expand([e, n]);
         SsmCore {
             conv_weight: Param::from_tensor(conv_weight),
             conv_bias: Param::from_tensor(conv_bias),

@@ -34,14 +34,14 @@ impl<'a> Seq<'a> {
     fn row(&self, bi: usize, t: usize) -> usize {
         self.offset + bi * self.batch_stride + t * self.t_stride
     }
-    #[inline(always)]
-    fn at(&self, bi: usize, t: usize, x: usize) -> f32 {
-        self.data[self.row(bi, t) + x]
-    }
     /// Lanes x0..x0+w of row (bi, t), zero beyond w.
     #[inline(always)]
     fn lanes(&self, bi: usize, t: usize, x0: usize, w: usize) -> Lanes {
         let s = self.row(bi, t) + x0;
+        if w == W {
+            // fixed-size copy: a register load, not a memcpy call
+            return self.data[s..s + W].try_into().unwrap();
+        }
         let mut out = ZERO;
         out[..w].copy_from_slice(&self.data[s..s + w]);
         out

@@ -10,7 +10,7 @@ use super::rng::{below, chance, hex_id, pick, shuffle, uniform};
 /// Height of one storey (m).
 pub const STOREY: f64 = 3.0;
 /// Grid step for viewpoints inside rooms (m).
-const STEP: f64 = 2.15;
+const STEP: f64 = 2.0;
 
 #[derive(Clone, Debug)]
 pub struct Room {
@@ -287,10 +287,10 @@ impl Builder<'_> {
                     self.edge(grid[i][j], grid[i][j + 1]);
                 }
                 if i + 1 < nx && j + 1 < ny {
-                    if chance(self.rng, 0.6) {
+                    if chance(self.rng, 0.85) {
                         self.edge(grid[i][j], grid[i + 1][j + 1]);
                     }
-                    if chance(self.rng, 0.6) {
+                    if chance(self.rng, 0.85) {
                         self.edge(grid[i + 1][j], grid[i][j + 1]);
                     }
                 }
@@ -301,6 +301,20 @@ impl Builder<'_> {
 
     fn door(&mut self, ra: usize, rb: usize, a: usize, b: usize, pos: [f64; 3]) {
         self.edge(a, b);
+        // Wide openings: viewpoints on either side near the door also see
+        // each other, as in real scans where doorways join several nodes.
+        let near = |h: &House, r: usize, f: u8, p: [f64; 3]| -> Vec<usize> {
+            h.rooms[r].vps.iter().copied().filter(|&v| h.viewpoints[v].floor == f && hdist(h.viewpoints[v].pos, p) < 2.6).collect()
+        };
+        let (fa, fb) = (self.house.viewpoints[a].floor, self.house.viewpoints[b].floor);
+        for x in near(&self.house, ra, fa, pos) {
+            for y in near(&self.house, rb, fb, pos) {
+                let d = dist(self.house.viewpoints[x].pos, self.house.viewpoints[y].pos);
+                if (x, y) != (a, b) && d < 3.2 && chance(self.rng, 0.7) {
+                    self.edge(x, y);
+                }
+            }
+        }
         self.house.doors.push(Door { rooms: [ra, rb], vps: [a, b], pos });
     }
 

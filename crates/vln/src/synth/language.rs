@@ -352,6 +352,7 @@ fn unique_stops(house: &House, goal_obj: usize) -> Vec<((bool, bool, bool), bool
 pub fn stop_objects(house: &House, vp: usize) -> Vec<usize> {
     (0..house.objects.len())
         .filter(|&o| house.objects[o].room == house.viewpoints[vp].room && house.nearest_vp(o) == vp)
+        .filter(|&o| seen_objects(house, vp).iter().any(|s| s.obj == o))
         .filter(|&o| !unique_stops(house, o).is_empty())
         .collect()
 }
@@ -372,9 +373,7 @@ pub fn r2r_instruction(house: &House, path: &[usize], heading: f64, goal_obj: us
         let (attrs, with_room) = *pick(rng, &stops[..stops.len().min(3)]);
         let style = *pick(rng, &[0, 0, 0, 1, 1, 2]);
         let mut parts: Vec<String> = Vec::new();
-        if chance(rng, 0.1) {
-            parts.push(word(rng, &["from where you are", "starting here", "okay"]).to_string());
-        }
+        let opener = if chance(rng, 0.1) { word(rng, &["from where you are, ", "starting here, ", "okay, "]) } else { "" };
         match style {
             2 => {
                 let k = house.rooms[house.objects[goal_obj].room].kind;
@@ -398,6 +397,7 @@ pub fn r2r_instruction(house: &House, path: &[usize], heading: f64, goal_obj: us
                     } else if from != to || c.from_room != c.to_room {
                         let tn = room_name(rng, to);
                         match *pick(rng, &[0, 1, 2, 3, 4]) {
+                            _ if to == RoomKind::Stairs => format!("{} {tn}", word(rng, &["go to the", "head for the", "walk over to the"])),
                             0 => format!("walk into the {tn}"),
                             1 => format!("exit the {} and enter the {tn}", room_name(rng, from)),
                             2 => format!("go through the door into the {tn}"),
@@ -428,7 +428,7 @@ pub fn r2r_instruction(house: &House, path: &[usize], heading: f64, goal_obj: us
             }
         }
         parts.push(stop_phrase(house, goal_obj, rng, with_room, attrs));
-        let text = join(&parts, rng);
+        let text = capitalise(&format!("{opener}{}", join(&parts, rng)));
         let n = word_count(&text);
         if (10..=60).contains(&n) && resolve_r2r(house, &text) == Some(goal) {
             return Some(text);

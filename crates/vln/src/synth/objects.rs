@@ -101,7 +101,7 @@ pub const CATEGORIES: [Category; 30] = [
     Category { name: "fireplace", rooms: &[LivingRoom, DiningRoom], size: [1.5, 1.2], z: 0.6, materials: &[4] },
     Category { name: "plant", rooms: &[LivingRoom, Hallway, Entryway, Office, DiningRoom, Stairs], size: [0.6, 1.2], z: 0.6, materials: &[] },
     Category { name: "painting", rooms: &[LivingRoom, Hallway, DiningRoom, Bedroom, Stairs, Entryway], size: [1.0, 0.8], z: 1.6, materials: &[] },
-    Category { name: "rug", rooms: &[LivingRoom, Bedroom, Hallway, Entryway], size: [2.0, 0.05], z: 0.02, materials: &[] },
+    Category { name: "rug", rooms: &[LivingRoom, Bedroom, Hallway, Entryway], size: [2.0, 0.3], z: 0.05, materials: &[] },
     Category { name: "desk", rooms: &[Office, Bedroom], size: [1.4, 0.75], z: 0.4, materials: &[0, 2, 1] },
     Category { name: "bookshelf", rooms: &[Office, LivingRoom], size: [1.0, 2.0], z: 1.0, materials: &[0, 1] },
     Category { name: "computer", rooms: &[Office], size: [0.5, 0.4], z: 1.0, materials: &[5] },

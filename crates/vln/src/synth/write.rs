@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use serde_json::{json, Value};
 
 use super::render::{seen_objects, ObjectRows};
-use super::{Split, SynthItem, SynthWorld, SPLITS};
+use super::{Split, SynthConfig, SynthItem, SynthWorld, SPLITS};
 use crate::error::{Error, Result};
 use crate::features::{self, feature_key, write_object_features, write_view_features};
 
@@ -151,6 +151,40 @@ fn to_store_rows(world: &SynthWorld, rows: ObjectRows) -> features::ObjectFeatur
     }
 }
 
+/// `synth.json`: the generator settings, so the semantic world (rooms,
+/// objects) behind a folder can be regenerated exactly.
+pub fn config_json(c: &SynthConfig) -> Value {
+    json!({
+        "seed": c.seed, "houses": c.houses, "feature_dim": c.feature_dim, "logit_dim": c.logit_dim,
+        "train_paths": c.train_paths, "val_seen_paths": c.val_seen_paths, "unseen_paths": c.unseen_paths,
+        "instructions_per_path": c.instructions_per_path, "unseen_fraction": c.unseen_fraction,
+    })
+}
+
+/// Reads `DIR/synth.json` back into a config.
+pub fn read_config(dir: &Path) -> Result<SynthConfig> {
+    let path = dir.join("synth.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+    let v: Value = serde_json::from_str(&text).map_err(|e| Error::json(&path, e))?;
+    let int = |k: &str| -> Result<u64> {
+        v.get(k).and_then(Value::as_u64).ok_or_else(|| Error::invalid(&path, k, "expected a non-negative integer"))
+    };
+    Ok(SynthConfig {
+        seed: int("seed")?,
+        houses: int("houses")? as usize,
+        feature_dim: int("feature_dim")? as usize,
+        logit_dim: int("logit_dim")? as usize,
+        train_paths: int("train_paths")? as usize,
+        val_seen_paths: int("val_seen_paths")? as usize,
+        unseen_paths: int("unseen_paths")? as usize,
+        instructions_per_path: int("instructions_per_path")? as usize,
+        unseen_fraction: v
+            .get("unseen_fraction")
+            .and_then(Value::as_f64)
+            .ok_or_else(|| Error::invalid(&path, "unseen_fraction", "expected a number"))?,
+    })
+}
+
 /// The folder's README: what was generated, with the seed and the counts.
 fn readme(world: &SynthWorld, s: &WriteSummary) -> String {
     let c = &world.config;
@@ -237,6 +271,7 @@ pub fn write_world(world: &SynthWorld, dir: &Path) -> Result<WriteSummary> {
         .collect();
     s.object_datasets = objs.iter().filter(|o| !o.1.is_empty()).count();
     write_object_features(&dir.join("features").join("objects.hdf5"), objs.iter().map(|(k, o)| (k, o)))?;
+    write_json(&dir.join("synth.json"), &config_json(&world.config))?;
     atomic_write(&dir.join("README.md"), readme(world, &s).as_bytes())?;
     Ok(s)
 }
@@ -249,5 +284,6 @@ pub fn expected_files() -> Vec<PathBuf> {
         v.push(format!("REVERIE/REVERIE_{}.json", sp.name()).into());
     }
     v.push("README.md".into());
+    v.push("synth.json".into());
     v
 }

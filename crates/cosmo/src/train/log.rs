@@ -1,0 +1,135 @@
+//! Run logging: one JSON object per line (append-only JSONL; a resumed run
+//! first drops the records past its checkpoint so the log matches the
+//! weights), and a progress bar with loss, lr, steps/s and ETA. When stderr
+//! is not a terminal the bar is replaced by a plain line every few seconds,
+//! so piped runs still show progress.
+
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use serde_json::Value;
+
+use crate::error::CosmoError;
+
+pub struct JsonlLog {
+    path: PathBuf,
+    file: Option<std::fs::File>,
+}
+
+impl JsonlLog {
+    /// Opens `path` for appending, keeping only records whose `step` is at
+    /// most `keep_until` (all records when None; a fresh file when Some(0)
+    /// and the phase restarts).
+    pub fn open(path: &Path, keep_until: Option<(&str, u64)>) -> Result<Self, CosmoError> {
+        let err = |e: std::io::Error| CosmoError::Load { file: path.display().to_string(), detail: e.to_string() };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(err)?;
+        }
+        if let Some((phase, step)) = keep_until {
+            let old = std::fs::read_to_string(path).unwrap_or_default();
+            let kept: Vec<&str> = old
+                .lines()
+                .filter(|l| {
+                    let v: Value = serde_json::from_str(l).unwrap_or(Value::Null);
+                    let same = v.get("phase").and_then(|p| p.as_str()) == Some(phase);
+                    let s = v.get("step").and_then(|s| s.as_u64()).unwrap_or(0);
+                    !same || s <= step
+                })
+                .collect();
+            let mut text = kept.join("\n");
+            if !text.is_empty() {
+                text.push('\n');
+            }
+            super::checkpoint::atomic_write(path, text.as_bytes())?;
+        }
+        let file = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(err)?;
+        Ok(JsonlLog { path: path.to_path_buf(), file: Some(file) })
+    }
+
+    /// A log that writes nothing (quick runs, tests).
+    pub fn none() -> Self {
+        JsonlLog { path: PathBuf::new(), file: None }
+    }
+
+    pub fn write(&mut self, record: &Value) -> Result<(), CosmoError> {
+        if let Some(f) = &mut self.file {
+            writeln!(f, "{record}").map_err(|e| CosmoError::Load { file: self.path.display().to_string(), detail: e.to_string() })?;
+        }
+        Ok(())
+    }
+
+    /// Every record of a JSONL file (unparsable lines skipped).
+    pub fn read(path: &Path) -> Vec<Value> {
+        std::fs::read_to_string(path).unwrap_or_default().lines().filter_map(|l| serde_json::from_str(l).ok()).collect()
+    }
+}
+
+/// Progress of one phase.
+pub struct Progress {
+    bar: Option<ProgressBar>,
+    label: String,
+    total: u64,
+    start_step: u64,
+    started: Instant,
+    last_plain: Instant,
+    quiet: bool,
+}
+
+impl Progress {
+    pub fn new(label: &str, start: u64, total: u64, quiet: bool) -> Self {
+        let tty = std::io::stderr().is_terminal();
+        let bar = (!quiet && tty).then(|| {
+            let b = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr_with_hz(4));
+            b.set_style(
+                ProgressStyle::with_template("{prefix:>10} [{bar:30}] {pos}/{len} {msg} ({per_sec}, ETA {eta})")
+                    .expect("valid template")
+                    .progress_chars("=> "),
+            );
+            b.set_prefix(label.to_string());
+            b.set_position(start);
+            b
+        });
+        let now = Instant::now();
+        Progress { bar, label: label.into(), total, start_step: start, started: now, last_plain: now, quiet }
+    }
+
+    /// Reports that `step` steps are done.
+    pub fn update(&mut self, step: u64, msg: &str) {
+        if let Some(b) = &self.bar {
+            b.set_position(step);
+            b.set_message(msg.to_string());
+        } else if !self.quiet && (self.last_plain.elapsed() >= Duration::from_secs(5) || step == self.total) {
+            self.last_plain = Instant::now();
+            let rate = self.rate(step);
+            let eta = if rate > 0.0 { (self.total.saturating_sub(step)) as f64 / rate } else { 0.0 };
+            eprintln!("{:>10} {step}/{} {msg} ({rate:.2} steps/s, ETA {eta:.0}s)", self.label, self.total);
+        }
+    }
+
+    pub fn rate(&self, step: u64) -> f64 {
+        let secs = self.started.elapsed().as_secs_f64();
+        if secs > 0.0 {
+            step.saturating_sub(self.start_step) as f64 / secs
+        } else {
+            0.0
+        }
+    }
+
+    pub fn println(&self, line: &str) {
+        if self.quiet {
+            return;
+        }
+        match &self.bar {
+            Some(b) => b.println(line),
+            None => eprintln!("{line}"),
+        }
+    }
+
+    pub fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
