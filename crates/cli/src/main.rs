@@ -3,7 +3,11 @@
 use clap::{Parser, Subcommand};
 
 mod env_cmd;
+mod report;
 mod score;
+mod synth;
+mod baseline;
+mod viz;
 
 mod info;
 
@@ -25,6 +29,14 @@ enum Command {
     Score(score::Args),
     /// Inspect the navigation environment (candidates, ...).
     Env(env_cmd::Args),
+    /// Draw one episode from above: ground truth, the agent's path, metrics, instruction (PNG/SVG).
+    Viz(viz::Args),
+    /// Static HTML report: summary, breakdowns by instruction/path length, best and worst maps.
+    Report(report::Args),
+    /// Generate a synthetic dataset folder (houses, features, R2R/REVERIE instructions).
+    Synth(synth::Args),
+    /// Run a reference policy (random, forward, shortest-to-random, oracle) and score it.
+    Baseline(baseline::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -33,5 +45,9 @@ fn main() -> anyhow::Result<()> {
         Command::Info(args) => info::run(args),
         Command::Score(a) => score::run(a),
         Command::Env(a) => env_cmd::run(a),
+        Command::Viz(a) => viz::run(a),
+        Command::Report(a) => report::run(a),
+        Command::Synth(a) => synth::run(a),
+        Command::Baseline(a) => baseline::run(a),
     }
 }

@@ -56,10 +56,11 @@ impl ModuleMapper for Perturb {
         if !self.f.active() {
             return param;
         }
-        let id = param.id;
-        let t = param.val();
-        let v = dir_tensor(k, t.dims(), &t.device());
-        Param::initialized(id, t + v.mul_scalar(self.eps))
+        let eps = self.eps;
+        param.map(|t| {
+            let v = dir_tensor(k, t.dims(), &t.device());
+            t + v.mul_scalar(eps)
+        })
     }
 }
 
@@ -102,7 +103,7 @@ fn ce(logits: Tensor<2>, target: usize) -> Tensor<1> {
 fn loss(model: &NavModel, cfg: &NavModelConfig, device: &Device) -> Tensor<1> {
     let (text, steps) = toy_episode(cfg, 6, 5, 2, 5);
     let mut st = model.begin_episode(&text, device).unwrap();
-    let targets = [(2usize, 3usize, 5usize), (4, 3, 6)]; // (map token, local token, object token)
+    let targets = [(2usize, 2usize, 5usize), (4, 3, 6)]; // (map token, local token, object token)
     let mut total = Tensor::<1>::zeros([1], device);
     for ((p, m), (g, l, o)) in steps.iter().zip(targets) {
         let out = model.step(&mut st, p, m).unwrap();
@@ -122,12 +123,14 @@ fn check(prefix: Option<&'static str>) {
     assert!(dot.params > 0, "no parameters under {prefix:?}");
     assert_eq!(dot.with_grad, dot.params, "parameter tensors without gradient under {prefix:?}");
 
-    let eps = 1e-2f32;
-    let at = |sign: f32| {
-        let m = model.clone().map(&mut Perturb { f: Filter { prefix, path: vec![], k: 0 }, eps: sign * eps });
-        loss(&m, &cfg, &device).into_scalar::<f32>() as f64
+    let at = |eps: f32| {
+        let m = model.valid().map(&mut Perturb { f: Filter { prefix, path: vec![], k: 0 }, eps });
+        loss(&m, &cfg, &Device::flex()).into_scalar::<f32>() as f64
     };
-    let fd = (at(1.0) - at(-1.0)) / (2.0 * eps as f64);
+    // Central differences at h and h/2, Richardson-combined to cancel the h^2 term.
+    let h = 4e-3f32;
+    let central = |h: f32| (at(h) - at(-h)) / (2.0 * h as f64);
+    let fd = (4.0 * central(h / 2.0) - central(h)) / 3.0;
     let rel = (fd - dot.sum).abs() / dot.sum.abs().max(1e-3);
     eprintln!("{prefix:?}: analytic {:.6}, finite difference {fd:.6}, rel {rel:.2e}", dot.sum);
     assert!(dot.sum.abs() > 1e-4, "degenerate direction under {prefix:?}");

@@ -31,6 +31,7 @@ use crate::preds::Prediction;
 use crate::synth::language::{resolve_r2r, resolve_reverie};
 use crate::synth::rng::{below, mix, stream};
 use crate::synth::{self, SynthWorld};
+use crate::tokenizer::InstrTokenizer;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Policy {
@@ -114,7 +115,8 @@ pub fn synth_world(dir: &Path) -> Result<SynthWorld> {
 
 /// Runs `policy` on every instruction of `task`/`split` in the dataset
 /// folder `dir` and scores the trajectories.
-pub fn run_baseline(dir: &Path, task: Task, split: &str, policy: Policy, seed: u64) -> Result<BaselineOutput> {
+/// `tok` is needed only when the annotation files carry no `instr_encodings`.
+pub fn run_baseline(dir: &Path, task: Task, split: &str, policy: Policy, seed: u64, tok: Option<&InstrTokenizer>) -> Result<BaselineOutput> {
     let conn = Connectivity::new(dir.join("connectivity"))?;
     let obj2vps = match task {
         Task::Reverie => {
@@ -123,7 +125,7 @@ pub fn run_baseline(dir: &Path, task: Task, split: &str, policy: Policy, seed: u
         }
         Task::R2r => None,
     };
-    let data = load_split(dir, task, split, None, obj2vps.as_ref())?;
+    let data = load_split(dir, task, split, tok, obj2vps.as_ref())?;
     let world = match policy {
         Policy::Oracle => Some(synth_world(dir)?),
         _ => None,

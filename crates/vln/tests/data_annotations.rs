@@ -179,13 +179,25 @@ fn every_real_annotation_file_loads_with_readme_counts() {
             assert_eq!(items.len(), want[&(name, split)], "{name} {split}");
             let ids: std::collections::HashSet<_> = items.iter().map(|i| &i.instr_id).collect();
             assert_eq!(ids.len(), items.len(), "{name} {split}: unique instr_ids");
+            let mut end_outside_goals = BTreeSet::new();
             for it in &items {
                 let e = &it.instr_encoding;
                 assert!(e.len() >= 2 && e.len() <= 200 && e[0] == 101 && *e.last().unwrap() == 102, "{}", it.instr_id);
                 if task == Task::Reverie && split != "test" {
-                    assert!(it.goals.contains(it.path.last().unwrap()), "{name} {split} {}", it.instr_id);
+                    assert!(!it.goals.is_empty(), "{name} {split} {}", it.instr_id);
+                    if !it.goals.contains(it.path.last().unwrap()) {
+                        end_outside_goals.insert(it.instr_id.rsplit_once('_').unwrap().0.to_string());
+                    }
                 }
             }
+            // A quirk of the real data (counted independently with Python):
+            // a few REVERIE paths end where the BBoxes do not show the target.
+            let quirk = match (name, split) {
+                ("REVERIE", "train") => 33,
+                ("REVERIE", "val_seen") => 3,
+                _ => 0,
+            };
+            assert_eq!(end_outside_goals.len(), quirk, "{name} {split}");
         }
     }
 }

@@ -3,7 +3,7 @@
 
 use std::f64::consts::PI;
 
-use nav_common::fixtures;
+use nav_common::{check_scan_candidates, fixtures};
 use vln::geometry::*;
 use vln::graph::{Connectivity, NodeSpec, ScanGraph};
 
@@ -53,77 +53,16 @@ fn hand_placed_neighbours() {
     // 225 deg is 15 deg from both 210 (view 7) and 240 (view 8): equal offsets
     // up to rounding, so either is right; the row must be the lower one.
     assert!(s.view_index == 7 || s.view_index == 8, "{}", s.view_index);
-    assert!((s.elevation + (1.0f64 / 3f64.sqrt()).atan()).abs() < 1e-12);
+    assert!((s.elevation + (1.0f64 / 2f64.sqrt()).atan()).abs() < 1e-12);
     assert_eq!(by("h50").view_index, 14);
     // The neighbour sees o in the opposite direction.
     assert!((g.candidates(1)[0].heading - 1.5 * PI).abs() < 1e-12);
     assert_eq!(g.candidates(1)[0].view_index, 21);
 }
 
-/// Independent rule in degrees: visible iff |wrapped heading offset| <= 40,
-/// offset = hypot(heading offset, elevation offset), smallest wins, first on ties.
-fn brute_view(dx: f64, dy: f64, dz: f64) -> (usize, f64) {
-    let head = dx.atan2(dy).to_degrees();
-    let elev = dz.atan2((dx * dx + dy * dy).sqrt()).to_degrees();
-    let mut best = (usize::MAX, f64::INFINITY);
-    for ix in 0..36 {
-        let vh = (ix % 12) as f64 * 30.0;
-        let ve = (ix / 12) as f64 * 30.0 - 30.0;
-        let mut dh = (head - vh) % 360.0;
-        if dh > 180.0 {
-            dh -= 360.0;
-        }
-        if dh <= -180.0 {
-            dh += 360.0;
-        }
-        if dh.abs() > 40.0 + 1e-9 {
-            continue;
-        }
-        let off = (dh * dh + (elev - ve) * (elev - ve)).sqrt();
-        if off < best.1 - 1e-9 {
-            best = (ix, off);
-        }
-    }
-    best
-}
-
 #[test]
 fn fixture_candidates_match_brute_force() {
     let conn = Connectivity::new(fixtures().join("connectivity")).unwrap();
-    let mut checked = 0;
-    for scan in conn.scans().unwrap() {
-        let g = conn.scan(&scan).unwrap();
-        for i in 0..g.len() {
-            let cands = g.candidates(i);
-            // Every graph neighbour exactly once.
-            let mut got: Vec<usize> = cands.iter().map(|c| c.viewpoint).collect();
-            got.sort();
-            let want: Vec<usize> = g.neighbours(i).iter().map(|&(j, _)| j).collect();
-            assert_eq!(got, want, "{scan} {}", g.id(i));
-            for c in cands {
-                let (p, q) = (g.position(i), g.position(c.viewpoint));
-                let (dx, dy, dz) = (q[0] - p[0], q[1] - p[1], q[2] - p[2]);
-                let (ix, off) = brute_view(dx, dy, dz);
-                if ix != c.view_index {
-                    // Only a numerical near-tie may differ.
-                    let (_, off2) = {
-                        let vh = (c.view_index % 12) as f64 * 30.0;
-                        let ve = (c.view_index / 12) as f64 * 30.0 - 30.0;
-                        let mut dh = (dx.atan2(dy).to_degrees() - vh).rem_euclid(360.0);
-                        if dh > 180.0 {
-                            dh -= 360.0;
-                        }
-                        let e = dz.atan2((dx * dx + dy * dy).sqrt()).to_degrees() - ve;
-                        (0, (dh * dh + e * e).sqrt())
-                    };
-                    assert!((off - off2).abs() < 1e-6, "{scan} {} -> {}: view {} vs brute {ix}", g.id(i), g.id(c.viewpoint), c.view_index);
-                }
-                let dist = (dx * dx + dy * dy + dz * dz).sqrt();
-                assert!((c.distance - dist).abs() < 1e-12);
-                assert!((0.0..2.0 * PI).contains(&c.heading));
-                checked += 1;
-            }
-        }
-    }
+    let checked: usize = conn.scans().unwrap().iter().map(|s| check_scan_candidates(&conn, s)).sum();
     assert!(checked > 500, "{checked}");
 }

@@ -42,7 +42,7 @@ fn hand_computed_r2r() {
     assert!(close(s.ndtw, (-0.25f64).exp()) && close(s.sdtw, (-0.25f64).exp()));
     assert!(close(s.cls, 0.625));
 
-    // Ending 2.9 m from the goal is a success (radius 3 m); oracle success counts.
+    // Ending exactly 3 m from the goal fails (success is NE < 3 m), likewise OE.
     let s = r2r_item(&g, &[0, 1], &[0, 1, 2]);
     assert_eq!((s.ne, s.sr), (3.0, 0.0));
     let s = r2r_item(&g, &[3, 2, 1, 2], &[3, 2, 1, 0]);

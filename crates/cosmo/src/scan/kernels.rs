@@ -132,6 +132,13 @@ fn advance(h: &mut Lanes, ak: &Lanes, dl: &Lanes, du: &Lanes, bk: f32) -> Lanes 
     e
 }
 
+/// Zero below 1e-30: a state that decays over many steps would otherwise
+/// reach denormals, which cost ~100 cycles per operation on x86.
+#[inline(always)]
+fn flush(x: f32) -> f32 {
+    if x.abs() < 1e-30 { 0.0 } else { x }
+}
+
 #[inline(always)]
 fn mul(x: &Lanes, y: &Lanes) -> Lanes {
     let mut o = ZERO;
@@ -341,7 +348,7 @@ fn backward_block(inp: &ScanInputs, up: Upstream, bi: usize, blk: usize, s: &mut
                 ga[j] += gde * dl[j];
                 gb[j] += ghk[j] * du[j];
                 sb[j] += ghk[j] * bk;
-                gh[j] = ghk[j] * e[j];
+                gh[j] = flush(ghk[j] * e[j]);
             }
         }
         let row = (bi * t_all + t) * e_all + e0;

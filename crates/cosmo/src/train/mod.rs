@@ -5,9 +5,13 @@
 pub mod adapter;
 pub mod checkpoint;
 pub mod data;
+pub mod evaluate;
 pub mod log;
+pub mod pretrain;
 pub mod rng;
 pub mod rollout;
+pub mod run;
 pub mod runconfig;
 pub mod schedule;
+pub mod trainer;
 pub mod vocab;

@@ -37,7 +37,7 @@ pub fn param_ids<M: Module>(m: &M) -> Vec<(ParamId, usize)> {
 }
 
 fn norm_sq_of<const D: usize>(g: &GradientsParams, id: ParamId) -> Option<f64> {
-    g.get::<D>(id).map(|t| t.square().sum().into_scalar().elem::<f64>())
+    g.get::<D>(id).map(|t| t.square().sum().into_scalar::<f32>() as f64)
 }
 
 fn scale<const D: usize>(g: &mut GradientsParams, id: ParamId, f: f64) {

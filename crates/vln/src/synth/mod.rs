@@ -156,7 +156,7 @@ pub fn generate(cfg: &SynthConfig) -> SynthWorld {
             let mut hr = rng::stream(cfg.seed, HOUSE_STREAM, i as u64);
             let scan = rng::scan_id(&mut hr, 11);
             let house = house::generate_house(&mut hr, scan);
-            let mut items = |stream: u64, reverie: bool| {
+            let items = |stream: u64, reverie: bool| {
                 let mut r = rng::stream(cfg.seed, stream, i as u64);
                 let plan: Vec<(Split, usize)> = match splits[i] {
                     Split::Train => vec![(Split::Train, cfg.train_paths), (Split::ValSeen, cfg.val_seen_paths)],

@@ -10,6 +10,7 @@ use serde_json::{json, Value};
 use super::render::{seen_objects, ObjectRows};
 use super::{Split, SynthConfig, SynthItem, SynthWorld, SPLITS};
 use crate::error::{Error, Result};
+use crate::tokenizer::InstrTokenizer;
 use crate::features::{self, feature_key, write_object_features, write_view_features};
 
 /// What [`write_world`] wrote.
@@ -185,6 +186,17 @@ pub fn read_config(dir: &Path) -> Result<SynthConfig> {
     })
 }
 
+/// Adds `instr_encodings` to every item of an annotation array.
+fn encode(items: &mut Value, tok: Option<&InstrTokenizer>, at: &Path) -> Result<()> {
+    let (Some(tok), Some(list)) = (tok, items.as_array_mut()) else { return Ok(()) };
+    list.par_iter_mut().try_for_each(|it| {
+        let texts: Vec<&str> = it["instructions"].as_array().into_iter().flatten().filter_map(Value::as_str).collect();
+        let enc = tok.encode_batch(&texts).map_err(|e| Error::invalid(at, "instr_encodings", e.to_string()))?;
+        it["instr_encodings"] = json!(enc);
+        Ok(())
+    })
+}
+
 /// The folder's README: what was generated, with the seed and the counts.
 fn readme(world: &SynthWorld, s: &WriteSummary) -> String {
     let c = &world.config;
@@ -217,7 +229,10 @@ fn readme(world: &SynthWorld, s: &WriteSummary) -> String {
 
 /// Writes the whole folder. Feature files follow DUET's layout, which fixes
 /// the width at 768 (+1000 logits); other widths are for in-process use.
-pub fn write_world(world: &SynthWorld, dir: &Path) -> Result<WriteSummary> {
+///
+/// With a tokenizer, every item also carries DUET's `instr_encodings`
+/// (`[CLS] wordpieces [SEP]` BERT ids), so loaders need no vocabulary.
+pub fn write_world(world: &SynthWorld, dir: &Path, tok: Option<&InstrTokenizer>) -> Result<WriteSummary> {
     let (fd, ld) = (world.embeddings.feature_dim, world.embeddings.logit_dim);
     if fd != features::FEAT_DIM || !(ld == 0 || ld == features::LOGIT_DIM) {
         return Err(Error::invalid(
@@ -248,10 +263,12 @@ pub fn write_world(world: &SynthWorld, dir: &Path) -> Result<WriteSummary> {
     let scans: String = world.houses.iter().map(|h| format!("{}\n", h.scan)).collect();
     atomic_write(&conn.join("scans.txt"), scans.as_bytes())?;
     for sp in SPLITS {
-        let r = r2r_json(world, sp);
+        let mut r = r2r_json(world, sp);
+        encode(&mut r, tok, &dir.join("R2R"))?;
         s.r2r.push((sp, r.as_array().map_or(0, Vec::len)));
         write_json(&dir.join("R2R").join(format!("R2R_{}.json", sp.name())), &r)?;
-        let r = reverie_json(world, sp);
+        let mut r = reverie_json(world, sp);
+        encode(&mut r, tok, &dir.join("REVERIE"))?;
         s.reverie.push((sp, r.as_array().map_or(0, Vec::len)));
         write_json(&dir.join("REVERIE").join(format!("REVERIE_{}.json", sp.name())), &r)?;
     }

@@ -1,0 +1,81 @@
+//! `cosmo synth`: writes a synthetic dataset folder (and compares its
+//! statistics with the real R2R/REVERIE files).
+
+use std::path::PathBuf;
+
+use vln::synth::stats::{dataset_stats, table, DataPaths};
+use vln::synth::{generate, write::write_world, SynthConfig};
+use vln::tokenizer::InstrTokenizer;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Output dataset folder.
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 60)]
+    houses: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Width of the view features (files need 768).
+    #[arg(long, default_value_t = 768)]
+    feature_dim: usize,
+    /// Width of the "ImageNet logits" part (1000 or 0).
+    #[arg(long, default_value_t = 1000)]
+    logit_dim: usize,
+    /// Paths per training house (R2R and REVERIE each).
+    #[arg(long, default_value_t = 30)]
+    train_paths: usize,
+    /// Paths per unseen house (val_unseen, test).
+    #[arg(long, default_value_t = 20)]
+    unseen_paths: usize,
+    /// Print dataset statistics next to the real data's.
+    #[arg(long)]
+    stats: bool,
+    /// BERT vocabulary for `instr_encodings` (skipped with a note when absent).
+    #[arg(long, default_value = "../shared/data/bert/vocab.txt")]
+    vocab: PathBuf,
+    /// The real data folder compared against by --stats.
+    #[arg(long, default_value = "../shared/data")]
+    real: PathBuf,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let cfg = SynthConfig {
+        seed: a.seed,
+        houses: a.houses,
+        feature_dim: a.feature_dim,
+        logit_dim: a.logit_dim,
+        train_paths: a.train_paths,
+        unseen_paths: a.unseen_paths,
+        ..SynthConfig::default()
+    };
+    let t = std::time::Instant::now();
+    let world = generate(&cfg);
+    let tok = if a.vocab.is_file() {
+        Some(InstrTokenizer::from_vocab(&a.vocab)?)
+    } else {
+        eprintln!("note: {} not found; writing instructions without instr_encodings", a.vocab.display());
+        None
+    };
+    let s = write_world(&world, &a.out, tok.as_ref())?;
+    println!(
+        "wrote {} ({} scans, {} viewpoints, {} R2R + {} REVERIE paths) in {:.1}s",
+        a.out.display(),
+        s.scans,
+        s.viewpoints,
+        s.r2r.iter().map(|x| x.1).sum::<usize>(),
+        s.reverie.iter().map(|x| x.1).sum::<usize>(),
+        t.elapsed().as_secs_f64()
+    );
+    if a.stats {
+        let mine = dataset_stats(&DataPaths::folder(&a.out))?;
+        if a.real.join("matterport").is_dir() {
+            let real = dataset_stats(&DataPaths::shared(&a.real))?;
+            print!("{}", table(&[("synthetic", &mine), ("real", &real)]));
+        } else {
+            eprintln!("note: {} not found; showing the synthetic statistics only", a.real.display());
+            print!("{}", table(&[("synthetic", &mine)]));
+        }
+    }
+    Ok(())
+}

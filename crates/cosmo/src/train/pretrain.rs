@@ -1,0 +1,131 @@
+//! Pretraining tasks (DESIGN §6): MLM on the text encoder, SAP (action
+//! prediction along ground-truth prefixes, every prefix of a path scored in
+//! one teacher-forced pass), and MRC on masked views when the features
+//! carry class logits. One task per step, drawn by the mix ratios.
+
+use burn::module::Module;
+use burn::nn::{Linear, LinearConfig};
+use burn::prelude::*;
+use burn::tensor::activation::log_softmax;
+
+use crate::error::CosmoError;
+use crate::model::NavModel;
+use crate::ops;
+
+use super::adapter::text_batch;
+use super::data::{NavData, NavItem};
+use super::rng::Rng;
+use super::rollout::{rollout, Feedback};
+use super::runconfig::PretrainSection;
+use super::vocab::{CLS, MASK, PAD, SEP};
+
+/// The navigation model plus the heads only pretraining uses.
+#[derive(Module, Debug)]
+pub struct PretrainModel {
+    pub nav: NavModel,
+    /// Hidden -> vocabulary logits over the text encoder's outputs.
+    pub mlm: Linear,
+}
+
+impl PretrainModel {
+    pub fn new(nav: NavModel, hidden: usize, vocab: usize, device: &Device) -> Self {
+        PretrainModel { nav, mlm: LinearConfig::new(hidden, vocab).init(device) }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PretrainTask {
+    Mlm,
+    Sap,
+}
+
+impl PretrainTask {
+    pub fn name(self) -> &'static str {
+        match self {
+            PretrainTask::Mlm => "mlm",
+            PretrainTask::Sap => "sap",
+        }
+    }
+}
+
+/// The task of a step, by mix ratio. MRC and OG need view logits and object
+/// features, which the in-process synthetic data does not carry; their
+/// ratios are refused by [`check_tasks`].
+pub fn draw_task(cfg: &PretrainSection, rng: &mut Rng) -> PretrainTask {
+    match rng.weighted(&[cfg.mlm, cfg.sap]) {
+        0 => PretrainTask::Mlm,
+        _ => PretrainTask::Sap,
+    }
+}
+
+pub fn check_tasks(cfg: &PretrainSection, file: &str) -> Result<(), CosmoError> {
+    for (k, w) in [("pretrain.mrc", cfg.mrc), ("pretrain.og", cfg.og)] {
+        if w > 0.0 {
+            return Err(CosmoError::Config {
+                file: file.into(),
+                key: k.into(),
+                detail: "this task needs view logits / object features, which in-process synthetic data does not carry: set it to 0".into(),
+            });
+        }
+    }
+    if cfg.mlm + cfg.sap <= 0.0 {
+        return Err(CosmoError::Config { file: file.into(), key: "pretrain".into(), detail: "mlm or sap needs a positive ratio".into() });
+    }
+    Ok(())
+}
+
+/// BERT masking: 15% of the word tokens (at least one), of which 80% become
+/// [MASK], 10% a random word, 10% stay; returns (inputs, labels or -1).
+pub fn mask_tokens(tokens: &[u32], vocab: usize, rng: &mut Rng) -> (Vec<u32>, Vec<i64>) {
+    let words: Vec<usize> = (0..tokens.len()).filter(|&i| ![CLS, SEP, PAD].contains(&tokens[i])).collect();
+    let mut chosen: Vec<usize> = words.iter().copied().filter(|_| rng.uniform() < 0.15).collect();
+    if chosen.is_empty() && !words.is_empty() {
+        chosen.push(words[rng.below(words.len())]);
+    }
+    let mut inputs = tokens.to_vec();
+    let mut labels = vec![-1i64; tokens.len()];
+    for i in chosen {
+        labels[i] = tokens[i] as i64;
+        let u = rng.uniform();
+        if u < 0.8 {
+            inputs[i] = MASK;
+        } else if u < 0.9 {
+            inputs[i] = (5 + rng.below(vocab.saturating_sub(5).max(1))) as u32;
+        }
+    }
+    (inputs, labels)
+}
+
+/// MLM loss of a batch: mean cross-entropy over the masked positions.
+pub fn mlm_loss(model: &PretrainModel, items: &[&NavItem], vocab: usize, rng: &mut Rng, device: &Device) -> Tensor<1> {
+    let masked: Vec<(Vec<u32>, Vec<i64>)> = items.iter().map(|it| mask_tokens(&it.tokens, vocab, rng)).collect();
+    let inputs: Vec<&[u32]> = masked.iter().map(|(i, _)| i.as_slice()).collect();
+    let text = text_batch(&inputs);
+    let (b, l) = (text.batch, text.len);
+    let mut labels = vec![0i64; b * l];
+    let mut weights = vec![0f32; b * l];
+    let n: usize = masked.iter().map(|(_, lab)| lab.iter().filter(|x| **x >= 0).count()).sum();
+    for (r, (_, lab)) in masked.iter().enumerate() {
+        for (k, &y) in lab.iter().enumerate() {
+            if y >= 0 {
+                labels[r * l + k] = y;
+                weights[r * l + k] = 1.0 / n.max(1) as f32;
+            }
+        }
+    }
+    let ids = Tensor::<1, Int>::from_data(TensorData::new(text.ids.clone(), [b * l]), device).reshape([b, l]);
+    let mask = Tensor::<1, Bool>::from_data(TensorData::new(text.mask.clone(), [b * l]), device).reshape([b, l]);
+    let enc = model.nav.text.forward(ids, &mask);
+    let logits = ops::linear(&model.mlm, enc).reshape([b * l, vocab]);
+    let y = Tensor::<1, Int>::from_data(TensorData::new(labels, [b * l]), device).reshape([b * l, 1]);
+    let w = Tensor::<1>::from_data(TensorData::new(weights, [b * l]), device);
+    (log_softmax(logits, 1).gather(1, y).reshape([b * l]).neg() * w).sum()
+}
+
+/// SAP loss: teacher-forced rollout along the expert (= shortest, as the
+/// synthetic paths are) route, every step's action scored.
+pub fn sap_loss(model: &PretrainModel, data: &NavData, items: &[&NavItem], max_actions: usize, rng: &mut Rng, device: &Device) -> Result<(Tensor<1>, f64), CosmoError> {
+    let r = rollout(&model.nav, data, items, Feedback::Teacher, max_actions, rng, device)?;
+    let acc = r.agree as f64 / r.decisions.max(1) as f64;
+    Ok((r.loss.unwrap_or_else(|| Tensor::<1>::zeros([1], device)), acc))
+}

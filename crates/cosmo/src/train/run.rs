@@ -1,0 +1,235 @@
+//! A whole run from a [`RunConfig`]: data, optional pretraining, DAgger
+//! fine-tuning with validation and best-checkpoint selection, and the
+//! files it leaves in `run.out_dir`:
+//!
+//! - `world/`               the synthetic dataset folder (connectivity, R2R, synth.json)
+//! - `log.jsonl`            one record per logged step and per validation
+//! - `pretrain_last.*`      pretraining checkpoint (model + heads + optimizer)
+//! - `last.*`, `best.*`     fine-tuning checkpoints (best by SR + SPL on the first eval split)
+//! - `config.toml`          the effective config
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::prelude::*;
+use serde_json::{json, Map, Value};
+
+use vln::synth;
+
+use crate::error::CosmoError;
+use crate::model::NavModel;
+
+use super::checkpoint::atomic_write;
+use super::data::{NavData, NavItem};
+use super::evaluate::{evaluate, EvalResult};
+use super::log::JsonlLog;
+use super::pretrain::{check_tasks, draw_task, mlm_loss, sap_loss, PretrainModel, PretrainTask};
+use super::rng::{purpose, DataOrder, Rng};
+use super::rollout::{rollout, Feedback};
+use super::runconfig::RunConfig;
+use super::trainer::{run_phase, save_state, PhaseSpec, PhaseSummary, StepInfo, TrainerState};
+
+/// Builds the run's data; for synthetic data also fixes the model's vocab
+/// to the word vocabulary's size (returned config is the effective one).
+pub fn prepare(cfg: &RunConfig) -> Result<(RunConfig, NavData), CosmoError> {
+    if cfg.data.source != "synthetic" {
+        return Err(CosmoError::Config {
+            file: "<run config>".into(),
+            key: "data.source".into(),
+            detail: "only \"synthetic\" is wired to training in this build (real HDF5 features: see the README's gaps)".into(),
+        });
+    }
+    let world = synth::generate(&cfg.data.synth.to_synth());
+    let data = NavData::from_synth(&world, &cfg.run.out_dir.join("world"), cfg.data.max_instr_len)?;
+    let mut eff = cfg.clone();
+    eff.model.vocab = data.vocab.len();
+    Ok((eff, data))
+}
+
+pub struct RunOptions {
+    pub resume: bool,
+    pub quiet: bool,
+    /// Skip writing checkpoints (quick demo runs).
+    pub no_checkpoints: bool,
+}
+
+pub struct RunOutcome {
+    pub model: NavModel,
+    pub pretrain: Option<PhaseSummary>,
+    pub finetune: PhaseSummary,
+    /// Final validation results per split (of the model returned).
+    pub evals: Vec<EvalResult>,
+    pub log_path: PathBuf,
+}
+
+fn train_device() -> Device {
+    Device::default().autodiff()
+}
+
+/// Pretraining; returns the navigation model (heads dropped).
+pub fn pretrain(cfg: &RunConfig, data: &NavData, opts: &RunOptions, log: &mut JsonlLog) -> Result<(NavModel, PhaseSummary), CosmoError> {
+    let p = &cfg.pretrain;
+    check_tasks(p, "<run config>")?;
+    let device = train_device();
+    device.seed(Rng::stream(cfg.run.seed, purpose::INIT, 0).next_u64());
+    let model = PretrainModel::new(cfg.model.init(&device), cfg.model.hidden, cfg.model.vocab, &device);
+    let train = data.split("train")?;
+    let mut order = DataOrder::new(cfg.run.seed, train.len());
+    let spec = PhaseSpec {
+        phase: "pretrain",
+        steps: p.steps,
+        optim: &p.optim,
+        seed: cfg.run.seed,
+        log_every: p.log_every,
+        checkpoint_every: p.checkpoint_every,
+        eval_every: 0,
+        checkpoint: (!opts.no_checkpoints).then(|| cfg.run.out_dir.join("pretrain_last")),
+        model_config: &cfg.model,
+        quiet: opts.quiet,
+    };
+    let vocab = cfg.model.vocab;
+    let max_actions = cfg.finetune.max_actions;
+    let (model, _, summary) = run_phase(
+        &spec,
+        model,
+        opts.resume,
+        log,
+        |m: &PretrainModel, step, rng| {
+            let items: Vec<&NavItem> = order.batch(step, p.batch).into_iter().map(|i| &train[i]).collect();
+            let task = draw_task(p, &mut Rng::stream(cfg.run.seed, purpose::TASK, step));
+            let mut info = StepInfo { samples: items.len(), fields: Map::new() };
+            info.fields.insert("task".into(), json!(task.name()));
+            let loss = match task {
+                PretrainTask::Mlm => mlm_loss(m, &items, vocab, rng, &device),
+                PretrainTask::Sap => {
+                    let (l, acc) = sap_loss(m, data, &items, max_actions, rng, &device)?;
+                    info.fields.insert("sap_acc".into(), json!(acc));
+                    l
+                }
+            };
+            Ok((loss, info))
+        },
+        |_, _, _, _| Ok(Map::new()),
+    )?;
+    Ok((model.nav, summary))
+}
+
+fn eval_fields(r: &EvalResult) -> Value {
+    json!({"sr": r.means.sr, "spl": r.means.spl, "osr": r.means.osr, "ne": r.means.ne, "tl": r.means.tl, "episodes": r.episodes, "episodes_per_s": r.episodes_per_s()})
+}
+
+/// DAgger fine-tuning from `init` (or a fresh model).
+pub fn finetune(cfg: &RunConfig, data: &NavData, init: Option<NavModel>, opts: &RunOptions, log: &mut JsonlLog) -> Result<(NavModel, PhaseSummary, Vec<EvalResult>), CosmoError> {
+    let f = &cfg.finetune;
+    let device = train_device();
+    let eval_device = Device::default();
+    let model = match init {
+        Some(m) => m,
+        None => {
+            device.seed(Rng::stream(cfg.run.seed, purpose::INIT, 1).next_u64());
+            cfg.model.init(&device)
+        }
+    };
+    let train = data.split("train")?;
+    let mut order = DataOrder::new(cfg.run.seed ^ 0xF1, train.len());
+    let best_base = cfg.run.out_dir.join("best");
+    let spec = PhaseSpec {
+        phase: "finetune",
+        steps: f.steps,
+        optim: &f.optim,
+        seed: cfg.run.seed ^ 0xF1,
+        log_every: f.log_every,
+        checkpoint_every: f.checkpoint_every,
+        eval_every: f.eval_every,
+        checkpoint: (!opts.no_checkpoints).then(|| cfg.run.out_dir.join("last")),
+        model_config: &cfg.model,
+        quiet: opts.quiet,
+    };
+    let mut last_evals: Vec<EvalResult> = Vec::new();
+    let (model, _, summary) = run_phase(
+        &spec,
+        model,
+        opts.resume,
+        log,
+        |m: &NavModel, step, rng| {
+            let items: Vec<&NavItem> = order.batch(step, f.batch).into_iter().map(|i| &train[i]).collect();
+            let tf = rollout(m, data, &items, Feedback::Teacher, f.max_actions, rng, &device)?;
+            let sp = rollout(m, data, &items, Feedback::Sample, f.max_actions, rng, &device)?;
+            let zero = || Tensor::<1>::zeros([1], &device);
+            let loss = tf.loss.unwrap_or_else(zero) * f.teacher_weight + sp.loss.unwrap_or_else(zero) * f.sample_weight;
+            let mut info = StepInfo { samples: 2 * items.len(), fields: Map::new() };
+            info.fields.insert("tf_acc".into(), json!(tf.agree as f64 / tf.decisions.max(1) as f64));
+            info.fields.insert("sample_acc".into(), json!(sp.agree as f64 / sp.decisions.max(1) as f64));
+            Ok((loss, info))
+        },
+        |m: &NavModel, step, extra: &mut Value, progress| {
+            let valid = m.valid();
+            let mut fields = Map::new();
+            let mut results = Vec::new();
+            for split in &f.eval_splits {
+                let r = evaluate(&valid, data, split, 32, f.eval_limit, f.max_actions, &eval_device)?;
+                progress.println(&format!(
+                    "  step {step} {split}: SR {:.1} SPL {:.1} OSR {:.1} NE {:.2} ({:.1} episodes/s)",
+                    r.means.sr,
+                    r.means.spl,
+                    r.means.osr,
+                    r.means.ne,
+                    r.episodes_per_s()
+                ));
+                fields.insert(split.clone(), eval_fields(&r));
+                results.push(r);
+            }
+            if let Some(first) = results.first() {
+                let best = extra.get("best_score").and_then(Value::as_f64).unwrap_or(f64::NEG_INFINITY);
+                if first.score() > best {
+                    *extra = json!({"best_score": first.score(), "best_step": step, "split": first.split});
+                    if !opts.no_checkpoints {
+                        let st = TrainerState { phase: "finetune".into(), step, extra: extra.clone() };
+                        save_state(&best_base, m, &cfg.model, None, &st)?;
+                    }
+                }
+            }
+            last_evals = results;
+            Ok(fields)
+        },
+    )?;
+    Ok((model, summary, last_evals))
+}
+
+/// Pretraining (when `pretrain.steps > 0`) then fine-tuning.
+pub fn train(cfg: &RunConfig, data: &NavData, opts: &RunOptions) -> Result<RunOutcome, CosmoError> {
+    let out = &cfg.run.out_dir;
+    std::fs::create_dir_all(out).map_err(|e| CosmoError::Load { file: out.display().to_string(), detail: e.to_string() })?;
+    atomic_write(&out.join("config.toml"), cfg.to_toml().as_bytes())?;
+    let log_path = out.join("log.jsonl");
+    let mut log = if opts.no_checkpoints {
+        JsonlLog::open(&log_path, Some(("", 0)))?
+    } else if opts.resume {
+        resume_log(&log_path, out)?
+    } else {
+        JsonlLog::open(&log_path, Some(("", 0))).and_then(|_| {
+            atomic_write(&log_path, b"")?;
+            JsonlLog::open(&log_path, None)
+        })?
+    };
+    let (init, pre) = if cfg.pretrain.steps > 0 {
+        let (m, s) = pretrain(cfg, data, opts, &mut log)?;
+        (Some(m), Some(s))
+    } else {
+        (None, None)
+    };
+    let (model, ft, evals) = finetune(cfg, data, init, opts, &mut log)?;
+    Ok(RunOutcome { model, pretrain: pre, finetune: ft, evals, log_path })
+}
+
+/// Opens the log of a resumed run, dropping records past each phase's checkpoint.
+fn resume_log(path: &Path, out: &Path) -> Result<JsonlLog, CosmoError> {
+    let step_of = |name: &str| -> u64 {
+        super::checkpoint::read_manifest(&out.join(name))
+            .ok()
+            .and_then(|m| serde_json::from_value::<TrainerState>(m.state).ok())
+            .map_or(0, |s| s.step)
+    };
+    JsonlLog::open(path, Some(("pretrain", step_of("pretrain_last"))))?;
+    JsonlLog::open(path, Some(("finetune", step_of("last"))))
+}

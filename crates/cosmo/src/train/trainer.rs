@@ -1,0 +1,166 @@
+//! The optimisation loop shared by pretraining and fine-tuning: per step a
+//! loss from the phase's closure, backward, global-norm clipping, AdamW
+//! with warmup + linear decay; JSONL records and a progress bar; periodic
+//! evaluation; checkpoints that resume exactly (the data order and every
+//! random draw are functions of the step, see [`super::rng`]).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::GradientsParams;
+use burn::prelude::*;
+use burn::store::ModuleSnapshot;
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Map, Value};
+
+use crate::config::NavModelConfig;
+use crate::error::CosmoError;
+
+use super::checkpoint;
+use super::log::{JsonlLog, Progress};
+use super::rng::{purpose, Rng};
+use super::runconfig::OptimSection;
+use super::schedule::{adamw, clip_global_norm, lr_at};
+
+pub struct PhaseSpec<'a> {
+    pub phase: &'static str,
+    pub steps: u64,
+    pub optim: &'a OptimSection,
+    pub seed: u64,
+    pub log_every: u64,
+    pub checkpoint_every: u64,
+    pub eval_every: u64,
+    /// Where `last` checkpoints of this phase go (None: never saved).
+    pub checkpoint: Option<PathBuf>,
+    pub model_config: &'a NavModelConfig,
+    pub quiet: bool,
+}
+
+/// What a step's closure reports besides its loss.
+#[derive(Default)]
+pub struct StepInfo {
+    /// Episodes (or instructions) the step consumed.
+    pub samples: usize,
+    pub fields: Map<String, Value>,
+}
+
+/// Trainer state stored in each checkpoint's manifest.
+#[derive(Serialize, Deserialize, Clone, Debug, Default)]
+pub struct TrainerState {
+    pub phase: String,
+    /// Steps done.
+    pub step: u64,
+    /// The phase's own state (e.g. the best validation score so far).
+    pub extra: Value,
+}
+
+pub struct PhaseSummary {
+    pub steps: u64,
+    pub seconds: f64,
+    pub samples: usize,
+    pub losses: Vec<(u64, f64)>,
+    pub resumed_from: Option<u64>,
+}
+
+impl PhaseSummary {
+    pub fn samples_per_s(&self) -> f64 {
+        self.samples as f64 / self.seconds.max(1e-9)
+    }
+}
+
+fn tensor_value(t: &Tensor<1>) -> f64 {
+    t.clone().into_scalar::<f32>() as f64
+}
+
+/// Runs (or resumes) one phase. `step_fn(model, step, rng)` returns the loss
+/// of 0-based step `step`; `eval_fn(model, steps_done, extra)` runs every
+/// `eval_every` steps and at the end, and may record state in `extra`.
+pub fn run_phase<M, S, E>(spec: &PhaseSpec<'_>, mut model: M, resume: bool, log: &mut JsonlLog, mut step_fn: S, mut eval_fn: E) -> Result<(M, TrainerState, PhaseSummary), CosmoError>
+where
+    M: Module + ModuleSnapshot + Clone,
+    S: FnMut(&M, u64, &mut Rng) -> Result<(Tensor<1>, StepInfo), CosmoError>,
+    E: FnMut(&M, u64, &mut Value, &Progress) -> Result<Map<String, Value>, CosmoError>,
+{
+    let mut optim = adamw(spec.optim);
+    let mut state = TrainerState { phase: spec.phase.into(), step: 0, extra: Value::Null };
+    let mut resumed_from = None;
+    if let (true, Some(base)) = (resume, &spec.checkpoint) {
+        if checkpoint::paths(base).0.exists() {
+            let loaded = checkpoint::load(base, Some(spec.model_config), model, Some(optim))?;
+            let st: TrainerState = serde_json::from_value(loaded.manifest.state.clone()).map_err(|e| CosmoError::Load {
+                file: checkpoint::paths(base).0.display().to_string(),
+                detail: format!("malformed trainer state: {e}"),
+            })?;
+            if st.phase != spec.phase {
+                return Err(CosmoError::Config {
+                    file: checkpoint::paths(base).0.display().to_string(),
+                    key: "state.phase".into(),
+                    detail: format!("expected a {} checkpoint, found {}", spec.phase, st.phase),
+                });
+            }
+            model = loaded.model;
+            optim = loaded.optimizer.expect("optimizer requested");
+            resumed_from = Some(st.step);
+            state = st;
+        }
+    }
+    let device = model_device(&model);
+    let start = state.step;
+    let mut progress = Progress::new(spec.phase, start, spec.steps, spec.quiet);
+    if let Some(s) = resumed_from {
+        progress.println(&format!("{}: resumed at step {s}", spec.phase));
+    }
+    let started = Instant::now();
+    let mut samples = 0usize;
+    let mut losses = Vec::new();
+    let mut window = (0.0f64, 0u64);
+    for step in start..spec.steps {
+        device.seed(Rng::stream(spec.seed, purpose::DROPOUT, step).next_u64());
+        let mut rng = Rng::stream(spec.seed, purpose::SAMPLE, step);
+        let (loss, info) = step_fn(&model, step, &mut rng)?;
+        let loss_v = tensor_value(&loss);
+        let mut grads = GradientsParams::from_grads(loss.backward(), &model);
+        let grad_norm = clip_global_norm(&model, &mut grads, spec.optim.grad_clip);
+        let lr = lr_at(spec.optim, step, spec.steps);
+        model = optim.step(lr, model, grads);
+        state.step = step + 1;
+        samples += info.samples;
+        losses.push((step + 1, loss_v));
+        window = (window.0 + loss_v, window.1 + 1);
+        let mut rec = json!({"phase": spec.phase, "step": step + 1, "loss": loss_v, "lr": lr, "grad_norm": grad_norm});
+        rec.as_object_mut().unwrap().extend(info.fields);
+        if spec.log_every > 0 && (step + 1) % spec.log_every == 0 {
+            log.write(&rec)?;
+        }
+        progress.update(step + 1, &format!("loss {:.4} lr {lr:.2e}", window.0 / window.1 as f64));
+        if window.1 >= 20 {
+            window = (0.0, 0);
+        }
+        let last = step + 1 == spec.steps;
+        if spec.eval_every > 0 && (step + 1) % spec.eval_every == 0 || last {
+            let fields = eval_fn(&model, step + 1, &mut state.extra, &progress)?;
+            if !fields.is_empty() {
+                let mut rec = json!({"phase": spec.phase, "step": step + 1, "eval": true});
+                rec.as_object_mut().unwrap().extend(fields);
+                log.write(&rec)?;
+            }
+        }
+        if let Some(base) = &spec.checkpoint {
+            if spec.checkpoint_every > 0 && (step + 1) % spec.checkpoint_every == 0 || last {
+                save_state(base, &model, spec.model_config, Some(&optim), &state)?;
+            }
+        }
+    }
+    progress.finish();
+    let summary = PhaseSummary { steps: spec.steps - start, seconds: started.elapsed().as_secs_f64(), samples, losses, resumed_from };
+    Ok((model, state, summary))
+}
+
+pub fn save_state<M: ModuleSnapshot>(base: &Path, model: &M, cfg: &NavModelConfig, optim: Option<&burn::optim::ModuleOptimizer>, state: &TrainerState) -> Result<(), CosmoError> {
+    checkpoint::save(base, model, cfg, optim, serde_json::to_value(state).expect("state serialises"))
+}
+
+fn model_device<M: Module>(model: &M) -> Device {
+    model.devices().into_iter().next().unwrap_or_else(|| Device::default().autodiff())
+}
