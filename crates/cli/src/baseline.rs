@@ -41,19 +41,28 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         TaskArg::R2r => Task::R2r,
         TaskArg::Reverie => Task::Reverie,
     };
-    let tok = a.vocab.as_ref().map(InstrTokenizer::from_vocab).transpose()?;
+    let tok = a
+        .vocab
+        .as_ref()
+        .map(InstrTokenizer::from_vocab)
+        .transpose()?;
     let out = run_baseline(&a.data, task, &a.split, a.policy, a.seed, tok.as_ref())?;
     if let Some(p) = &a.out {
         write_official(p, &out.predictions)?;
     }
     match task {
         Task::R2r => println!("| policy | SR | OSR | SPL | NE | TL |\n|---|---|---|---|---|---|"),
-        Task::Reverie => println!("| policy | SR | OSR | SPL | RGS | TL |\n|---|---|---|---|---|---|"),
+        Task::Reverie => {
+            println!("| policy | SR | OSR | SPL | RGS | TL |\n|---|---|---|---|---|---|")
+        }
     }
     println!("{}", summary_row(a.policy, task, &out.report));
     println!("{}", out.report.means_json());
     if !out.report.errors.is_empty() {
-        anyhow::bail!("{} predictions could not be scored", out.report.errors.len());
+        anyhow::bail!(
+            "{} predictions could not be scored",
+            out.report.errors.len()
+        );
     }
     Ok(())
 }

@@ -7,9 +7,12 @@ mod report;
 mod score;
 mod synth;
 mod baseline;
+mod data;
 mod viz;
 
 mod info;
+mod curves;
+mod demo;
 
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
@@ -37,6 +40,10 @@ enum Command {
     Synth(synth::Args),
     /// Run a reference policy (random, forward, shortest-to-random, oracle) and score it.
     Baseline(baseline::Args),
+    /// Dataset tools: `data check` validates a dataset folder.
+    Data(data::Args),
+    /// The main job: synthetic world, pretraining, DAgger fine-tuning, COSMO vs DUET vs baselines on unseen houses.
+    Demo(demo::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -49,5 +56,7 @@ fn main() -> anyhow::Result<()> {
         Command::Report(a) => report::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Baseline(a) => baseline::run(a),
+        Command::Data(a) => data::run(a),
+        Command::Demo(a) => demo::run(a),
     }
 }

@@ -54,7 +54,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let tok = if a.vocab.is_file() {
         Some(InstrTokenizer::from_vocab(&a.vocab)?)
     } else {
-        eprintln!("note: {} not found; writing instructions without instr_encodings", a.vocab.display());
+        eprintln!(
+            "note: {} not found; writing instructions without instr_encodings",
+            a.vocab.display()
+        );
         None
     };
     let s = write_world(&world, &a.out, tok.as_ref())?;
@@ -73,7 +76,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             let real = dataset_stats(&DataPaths::shared(&a.real))?;
             print!("{}", table(&[("synthetic", &mine), ("real", &real)]));
         } else {
-            eprintln!("note: {} not found; showing the synthetic statistics only", a.real.display());
+            eprintln!(
+                "note: {} not found; showing the synthetic statistics only",
+                a.real.display()
+            );
             print!("{}", table(&[("synthetic", &mine)]));
         }
     }

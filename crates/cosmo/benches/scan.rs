@@ -2,7 +2,7 @@
 //! RSS over 2 * 37 steps, CS3 over 2 * 40 text steps), batch 1 and 8.
 //! Prints medians over repeats and the fused speedup.
 //!
-//! cargo bench -p cosmo --bench scan
+//! cargo bench -p cosmo --bench scan [-- FILTER]   (FILTER e.g. "CS3 b8")
 
 use burn::prelude::*;
 use burn::tensor::Distribution;
@@ -26,7 +26,9 @@ fn inputs(bs: usize, t: usize, dev: &Device, track: bool) -> Inputs {
     let r = |s: [usize; 3]| Tensor::<3>::random(s, Distribution::Normal(0.0, 1.0), dev);
     let g = |x: Tensor<3>| if track { x.require_grad() } else { x };
     let delta = burn::tensor::activation::softplus(r([bs, t, E]), 1.0);
-    let a = Tensor::<2>::random([E, N], Distribution::Normal(0.0, 1.0), dev).abs().neg();
+    let a = Tensor::<2>::random([E, N], Distribution::Normal(0.0, 1.0), dev)
+        .abs()
+        .neg();
     let d = Tensor::<1>::ones([E], dev);
     Inputs {
         u: g(r([bs, t, E])),
@@ -41,6 +43,9 @@ fn inputs(bs: usize, t: usize, dev: &Device, track: bool) -> Inputs {
 
 /// Median wall time in ms of `f` (after one warm-up run).
 fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
+    if repeats == 0 {
+        return f64::NAN;
+    }
     f();
     let mut ts: Vec<f64> = (0..repeats)
         .map(|_| {
@@ -53,56 +58,131 @@ fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
     ts[repeats / 2]
 }
 
+/// `SCAN_BENCH_FUSED_ONLY=1` skips the naive runs (for profiling the kernels).
+fn fused_only() -> bool {
+    std::env::var_os("SCAN_BENCH_FUSED_ONLY").is_some()
+}
+
 fn row(what: &str, fused: f64, naive: f64) {
-    println!("{what:<44} fused {fused:9.3} ms   naive {naive:9.3} ms   speedup {:6.1}x", naive / fused);
+    println!(
+        "{what:<44} fused {fused:9.3} ms   naive {naive:9.3} ms   speedup {:6.1}x",
+        naive / fused
+    );
 }
 
 fn bench(bs: usize, t: usize, label: &str) {
     let dev = Device::flex();
     let ad = Device::flex().autodiff();
     let x = inputs(bs, t, &dev, false);
-    let reps = |fused: bool| if fused { 21 } else { 7 };
+    let reps = |fused: bool| {
+        if fused {
+            21
+        } else if fused_only() {
+            0
+        } else {
+            7
+        }
+    };
 
     let fwd = |fused: bool| {
         median_ms(reps(fused), || {
-            let f = if fused { scan::selective_scan } else { naive::selective_scan };
-            let y = f(x.u.clone(), x.delta.clone(), x.a.clone(), x.b.clone(), x.c.clone(), x.d.clone());
+            let f = if fused {
+                scan::selective_scan
+            } else {
+                naive::selective_scan
+            };
+            let y = f(
+                x.u.clone(),
+                x.delta.clone(),
+                x.a.clone(),
+                x.b.clone(),
+                x.c.clone(),
+                x.d.clone(),
+            );
             let _ = y.into_data();
         })
     };
-    row(&format!("{label} b{bs} T{t}: y forward"), fwd(true), fwd(false));
+    row(
+        &format!("{label} b{bs} T{t}: y forward"),
+        fwd(true),
+        fwd(false),
+    );
 
     let fin = |fused: bool| {
         median_ms(reps(fused), || {
-            let f = if fused { scan::selective_scan_final_state } else { naive::selective_scan_final_state };
+            let f = if fused {
+                scan::selective_scan_final_state
+            } else {
+                naive::selective_scan_final_state
+            };
             let _ = f(x.u.clone(), x.delta.clone(), x.a.clone(), x.b.clone()).into_data();
         })
     };
-    row(&format!("{label} b{bs} T{t}: h_T forward"), fin(true), fin(false));
+    row(
+        &format!("{label} b{bs} T{t}: h_T forward"),
+        fin(true),
+        fin(false),
+    );
 
     let xa = inputs(bs, t, &ad, true);
     let train = |fused: bool, final_state: bool| {
         median_ms(reps(fused), || {
             let x = &xa;
             let loss = if final_state {
-                let f = if fused { scan::selective_scan_final_state } else { naive::selective_scan_final_state };
+                let f = if fused {
+                    scan::selective_scan_final_state
+                } else {
+                    naive::selective_scan_final_state
+                };
                 f(x.u.clone(), x.delta.clone(), x.a.clone(), x.b.clone()).sum()
             } else {
-                let f = if fused { scan::selective_scan } else { naive::selective_scan };
-                (f(x.u.clone(), x.delta.clone(), x.a.clone(), x.b.clone(), x.c.clone(), x.d.clone()) * x.w.clone()).sum()
+                let f = if fused {
+                    scan::selective_scan
+                } else {
+                    naive::selective_scan
+                };
+                (f(
+                    x.u.clone(),
+                    x.delta.clone(),
+                    x.a.clone(),
+                    x.b.clone(),
+                    x.c.clone(),
+                    x.d.clone(),
+                ) * x.w.clone())
+                .sum()
             };
             let g = loss.backward();
             let _ = x.u.grad(&g).unwrap().into_data();
         })
     };
-    row(&format!("{label} b{bs} T{t}: y forward+backward"), train(true, false), train(false, false));
-    row(&format!("{label} b{bs} T{t}: h_T forward+backward"), train(true, true), train(false, true));
+    row(
+        &format!("{label} b{bs} T{t}: y forward+backward"),
+        train(true, false),
+        train(false, false),
+    );
+    row(
+        &format!("{label} b{bs} T{t}: h_T forward+backward"),
+        train(true, true),
+        train(false, true),
+    );
 }
 
 fn main() {
-    println!("selective scan, E = {E}, N = {N}, rayon threads = {}", rayon::current_num_threads());
+    println!(
+        "selective scan, E = {E}, N = {N}, rayon threads = {}",
+        rayon::current_num_threads()
+    );
+    // Optional filter, e.g. `cargo bench -p cosmo --bench scan -- b8`.
+    let filter: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
     for bs in [1, 8] {
-        bench(bs, 74, "RSS");
-        bench(bs, 80, "CS3");
+        for (t, label) in [(74, "RSS"), (80, "CS3")] {
+            let name = format!("{label} b{bs}");
+            if filter.iter().all(|f| name.contains(f.as_str())) {
+                bench(bs, t, label);
+            }
+        }
     }
 }

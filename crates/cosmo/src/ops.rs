@@ -55,7 +55,7 @@ pub fn selective_scan(
     let [bs, t, e] = u.dims();
     let n = a.dims()[1];
     crate::cost::add((3 * bs * t * e * n) as u64);
-    crate::scan::naive::selective_scan(u, delta, a, b, c, d)
+    crate::scan::selective_scan(u, delta, a, b, c, d)
 }
 
 /// Final state h_T [B,E,N] of the scan; counts 2 MACs per (t, e, n).

@@ -89,9 +89,19 @@ impl ModuleVisitor for Dot<'_> {
         if let Some(g) = self.grads.get::<D>(param.id) {
             self.with_grad += 1;
             let v = dir_tensor(k, g.dims(), &g.device());
-            self.sum += (g * v).sum().into_scalar::<f32>() as f64;
+            self.sum += (g * v).sum().into_scalar::<f64>();
         }
     }
+}
+
+/// Finite differences need f64: f32 rounding of the loss swamps small steps
+/// and large steps cross ReLU kinks. (The f64 path runs the naive scan; the
+/// fused kernels are checked against it in the scan's own tests.)
+fn f64_device() -> Device {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    let mut d = Device::flex();
+    ONCE.call_once(|| d.configure(burn::tensor::FloatDType::F64).expect("f64 on flex"));
+    Device::flex()
 }
 
 fn ce(logits: Tensor<2>, target: usize) -> Tensor<1> {
@@ -113,8 +123,11 @@ fn loss(model: &NavModel, cfg: &NavModelConfig, device: &Device) -> Tensor<1> {
 }
 
 fn check(prefix: Option<&'static str>) {
-    let cfg = NavModelConfig { og_head: true, ..NavModelConfig::tiny() };
-    let device = Device::flex().autodiff();
+    check_cfg(NavModelConfig { og_head: true, ..NavModelConfig::tiny() }, prefix);
+}
+
+fn check_cfg(cfg: NavModelConfig, prefix: Option<&'static str>) {
+    let device = f64_device().autodiff();
     let model = cfg.init(&device);
     let l = loss(&model, &cfg, &device);
     let grads = GradientsParams::from_grads(l.backward(), &model);
@@ -125,16 +138,16 @@ fn check(prefix: Option<&'static str>) {
 
     let at = |eps: f32| {
         let m = model.valid().map(&mut Perturb { f: Filter { prefix, path: vec![], k: 0 }, eps });
-        loss(&m, &cfg, &Device::flex()).into_scalar::<f32>() as f64
+        loss(&m, &cfg, &f64_device()).into_scalar::<f64>()
     };
     // Central differences at h and h/2, Richardson-combined to cancel the h^2 term.
-    let h = 4e-3f32;
+    let h = 1e-4f32;
     let central = |h: f32| (at(h) - at(-h)) / (2.0 * h as f64);
     let fd = (4.0 * central(h / 2.0) - central(h)) / 3.0;
     let rel = (fd - dot.sum).abs() / dot.sum.abs().max(1e-3);
     eprintln!("{prefix:?}: analytic {:.6}, finite difference {fd:.6}, rel {rel:.2e}", dot.sum);
     assert!(dot.sum.abs() > 1e-4, "degenerate direction under {prefix:?}");
-    assert!(rel < 2e-2, "{prefix:?}: analytic {} vs finite difference {fd}", dot.sum);
+    assert!(rel < 1e-6, "{prefix:?}: analytic {} vs finite difference {fd}", dot.sum);
 }
 
 #[test]
@@ -146,5 +159,14 @@ fn all_parameters() {
 fn per_module() {
     for m in ["text", "view_embedding", "node_encoder", "global", "local", "global_head", "local_head", "fuse_head", "og_head", "graph_bias", "step_embedding"] {
         check(Some(m));
+    }
+}
+
+#[test]
+fn every_branch_stage_kind() {
+    use cosmo::branch::Stage;
+    for st in [Stage::Rss, Stage::Cs3, Stage::CrossModal, Stage::Mamba, Stage::BiMamba, Stage::ConcatBiMamba, Stage::CrossAttn, Stage::SelfAttn] {
+        eprintln!("{st:?}");
+        check_cfg(NavModelConfig { og_head: true, local_stages: vec![st], ..NavModelConfig::tiny() }, Some("local"));
     }
 }

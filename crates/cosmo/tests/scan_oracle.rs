@@ -10,7 +10,10 @@ use cosmo::scan::{self, naive};
 struct Rng(u64);
 impl Rng {
     fn uniform(&mut self) -> f32 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((self.0 >> 40) as f32 + 0.5) / (1u64 << 24) as f32
     }
     fn normal(&mut self) -> f32 {
@@ -40,7 +43,11 @@ impl Problem {
     fn random(seed: u64, [bs, t, e, n]: [usize; 4], valid: impl Fn(usize, usize) -> bool) -> Self {
         let mut r = Rng(seed);
         let mut u = r.normals(bs * t * e);
-        let mut delta: Vec<f32> = r.normals(bs * t * e).iter().map(|x| (1.0 + x.exp()).ln()).collect();
+        let mut delta: Vec<f32> = r
+            .normals(bs * t * e)
+            .iter()
+            .map(|x| (1.0 + x.exp()).ln())
+            .collect();
         for bi in 0..bs {
             for ti in 0..t {
                 if !valid(bi, ti) {
@@ -51,7 +58,15 @@ impl Problem {
             }
         }
         let a = r.normals(e * n).iter().map(|x| -(0.5 * x).exp()).collect();
-        Problem { dims: [bs, t, e, n], u, delta, a, b: r.normals(bs * t * n), c: r.normals(bs * t * n), d: r.normals(e) }
+        Problem {
+            dims: [bs, t, e, n],
+            u,
+            delta,
+            a,
+            b: r.normals(bs * t * n),
+            c: r.normals(bs * t * n),
+            d: r.normals(e),
+        }
     }
 }
 
@@ -71,7 +86,11 @@ impl Inputs {
         let [bs, t, e, n] = p.dims;
         let t3 = |v: &Vec<f32>, s: [usize; 3]| {
             let x = Tensor::<3>::from_data(TensorData::new(v.clone(), s), dev);
-            if track { x.require_grad() } else { x }
+            if track {
+                x.require_grad()
+            } else {
+                x
+            }
         };
         let a = Tensor::<2>::from_data(TensorData::new(p.a.clone(), [e, n]), dev);
         let d = Tensor::<1>::from_data(TensorData::new(p.d.clone(), [e]), dev);
@@ -85,12 +104,32 @@ impl Inputs {
         }
     }
     fn scan(&self, fused: bool) -> Tensor<3> {
-        let f = if fused { scan::selective_scan } else { naive::selective_scan };
-        f(self.u.clone(), self.delta.clone(), self.a.clone(), self.b.clone(), self.c.clone(), self.d.clone())
+        let f = if fused {
+            scan::selective_scan
+        } else {
+            naive::selective_scan
+        };
+        f(
+            self.u.clone(),
+            self.delta.clone(),
+            self.a.clone(),
+            self.b.clone(),
+            self.c.clone(),
+            self.d.clone(),
+        )
     }
     fn final_state(&self, fused: bool) -> Tensor<3> {
-        let f = if fused { scan::selective_scan_final_state } else { naive::selective_scan_final_state };
-        f(self.u.clone(), self.delta.clone(), self.a.clone(), self.b.clone())
+        let f = if fused {
+            scan::selective_scan_final_state
+        } else {
+            naive::selective_scan_final_state
+        };
+        f(
+            self.u.clone(),
+            self.delta.clone(),
+            self.a.clone(),
+            self.b.clone(),
+        )
     }
     /// Gradients of (u, delta, a, b, c, d), absent ones empty.
     fn grads(&self, g: &Gradients) -> [Vec<f32>; 6] {
@@ -114,7 +153,10 @@ fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 fn rel_err(got: &[f32], want: &[f32]) -> f32 {
     assert_eq!(got.len(), want.len(), "length mismatch");
     let scale = want.iter().fold(0f32, |m, x| m.max(x.abs())).max(1e-30);
-    got.iter().zip(want).fold(0f32, |m, (g, w)| m.max((g - w).abs())) / scale
+    got.iter()
+        .zip(want)
+        .fold(0f32, |m, (g, w)| m.max((g - w).abs()))
+        / scale
 }
 
 /// Batch item 1 is padded at the end, item 2 at the start and in the middle
@@ -165,12 +207,20 @@ fn fused_backward_matches_naive() {
             let (gf, gn) = (run(true), run(false));
             for k in 0..6 {
                 if final_state && k >= 4 {
-                    assert!(gf[k].is_empty() && gn[k].is_empty(), "h_T does not depend on {}", NAMES[k]);
+                    assert!(
+                        gf[k].is_empty() && gn[k].is_empty(),
+                        "h_T does not depend on {}",
+                        NAMES[k]
+                    );
                     continue;
                 }
                 assert!(!gn[k].is_empty(), "naive gave no gradient for {}", NAMES[k]);
                 let err = rel_err(&gf[k], &gn[k]);
-                assert!(err < 1e-5, "d{} (final_state {final_state}, dims {dims:?}): relative error {err}", NAMES[k]);
+                assert!(
+                    err < 1e-5,
+                    "d{} (final_state {final_state}, dims {dims:?}): relative error {err}",
+                    NAMES[k]
+                );
             }
         }
     }
@@ -189,7 +239,14 @@ fn fused_accepts_strided_views() {
     let c = bc.narrow(2, 2 * n, n);
     let delta = x.delta.clone().swap_dims(1, 2).into_data();
     let delta = Tensor::<3>::from_data(delta, &dev).swap_dims(1, 2);
-    let y = scan::selective_scan(x.u.clone(), delta.clone(), x.a.clone(), b.clone(), c, x.d.clone());
+    let y = scan::selective_scan(
+        x.u.clone(),
+        delta.clone(),
+        x.a.clone(),
+        b.clone(),
+        c,
+        x.d.clone(),
+    );
     assert!(rel_err(&host(y), &host(x.scan(false))) < 1e-5);
     let h = scan::selective_scan_final_state(x.u.clone(), delta, x.a.clone(), b);
     assert!(rel_err(&host(h), &host(x.final_state(false))) < 1e-5);
@@ -204,7 +261,11 @@ fn padding_leaves_results_unchanged() {
     let keep: Vec<usize> = (0..t).filter(|&s| padded(2, s, t)).collect();
     let p = Problem::random(7, [1, t, e, n], |_, s| padded(2, s, t));
     // The compact problem: valid steps only.
-    let pick = |v: &Vec<f32>, w: usize| keep.iter().flat_map(|&s| v[s * w..(s + 1) * w].to_vec()).collect::<Vec<_>>();
+    let pick = |v: &Vec<f32>, w: usize| {
+        keep.iter()
+            .flat_map(|&s| v[s * w..(s + 1) * w].to_vec())
+            .collect::<Vec<_>>()
+    };
     let q = Problem {
         dims: [1, keep.len(), e, n],
         u: pick(&p.u, e),
@@ -216,7 +277,10 @@ fn padding_leaves_results_unchanged() {
     let (xp, xq) = (Inputs::new(&p, &dev, false), Inputs::new(&q, &dev, false));
     for fused in [true, false] {
         let (yp, yq) = (host(xp.scan(fused)), host(xq.scan(fused)));
-        assert!(rel_err(&pick(&yp, e), &yq) < 1e-6, "outputs at valid steps (fused {fused})");
+        assert!(
+            rel_err(&pick(&yp, e), &yq) < 1e-6,
+            "outputs at valid steps (fused {fused})"
+        );
         let (hp, hq) = (host(xp.final_state(fused)), host(xq.final_state(fused)));
         assert!(rel_err(&hp, &hq) < 1e-6, "final state (fused {fused})");
     }
@@ -262,7 +326,8 @@ fn fused_backward_matches_finite_differences() {
     let wht = Tensor::<3>::from_data(TensorData::new(wh.clone(), [bs, e, n]), &dev);
     let loss = (x.scan(true) * wyt).sum() + (x.final_state(true) * wht).sum();
     let fused = x.grads(&loss.backward());
-    let base: [Vec<f64>; 6] = [&p.u, &p.delta, &p.a, &p.b, &p.c, &p.d].map(|v| v.iter().map(|&x| x as f64).collect());
+    let base: [Vec<f64>; 6] =
+        [&p.u, &p.delta, &p.a, &p.b, &p.c, &p.d].map(|v| v.iter().map(|&x| x as f64).collect());
     let eps = 1e-6;
     for k in 0..6 {
         let fd: Vec<f32> = (0..base[k].len())
@@ -270,10 +335,15 @@ fn fused_backward_matches_finite_differences() {
                 let (mut hi, mut lo) = (base.clone(), base.clone());
                 hi[k][i] += eps;
                 lo[k][i] -= eps;
-                ((reference_loss(&p, &wy, &wh, &hi) - reference_loss(&p, &wy, &wh, &lo)) / (2.0 * eps)) as f32
+                ((reference_loss(&p, &wy, &wh, &hi) - reference_loss(&p, &wy, &wh, &lo))
+                    / (2.0 * eps)) as f32
             })
             .collect();
         let err = rel_err(&fused[k], &fd);
-        assert!(err < 1e-4, "d{}: fused vs finite differences, relative error {err}", NAMES[k]);
+        assert!(
+            err < 1e-4,
+            "d{}: fused vs finite differences, relative error {err}",
+            NAMES[k]
+        );
     }
 }

@@ -4,6 +4,7 @@
 //! from the navigation core's graph, annotations and predictions.
 
 pub mod buckets;
+pub mod curves;
 pub mod episode;
 pub mod error;
 pub mod floors;

@@ -398,7 +398,8 @@ fn line(
     svg.element("line", &at, None);
 }
 
-/// A filled triangle at the middle of segment a->b, pointing from a to b.
+/// A filled triangle 40% of the way along a->b, pointing from a to b (off
+/// centre, so going back along the same edge draws a second, distinct arrow).
 fn arrow(svg: &mut Svg, a: (f64, f64), b: (f64, f64)) {
     let (dx, dy) = (b.0 - a.0, b.1 - a.1);
     let len = (dx * dx + dy * dy).sqrt();
@@ -406,7 +407,7 @@ fn arrow(svg: &mut Svg, a: (f64, f64), b: (f64, f64)) {
         return;
     }
     let (ux, uy) = (dx / len, dy / len);
-    let (mx, my) = ((a.0 + b.0) / 2.0, (a.1 + b.1) / 2.0);
+    let (mx, my) = (a.0 + 0.4 * dx, a.1 + 0.4 * dy);
     let s = 6.0;
     let tip = (mx + ux * s, my + uy * s);
     let l = (mx - ux * s - uy * s * 0.8, my - uy * s + ux * s * 0.8);
@@ -677,6 +678,24 @@ fn draw_panel(svg: &mut Svg, scene: &EpisodeScene, lay: &MapLayout, panel: &Pane
     let start = scene.predicted.first().or(scene.truth.first()).copied();
     if let Some(s) = start.filter(|&s| on(s)) {
         start_marker(svg, at(s));
+    }
+    // Where the agent stopped: a solid square in its colour.
+    if let Some(&stop) = scene.predicted.last().filter(|&&s| on(s)) {
+        let (x, y) = at(stop);
+        svg.element(
+            "rect",
+            &[
+                ("class", "stop".into()),
+                ("x", num(x - 5.0)),
+                ("y", num(y - 5.0)),
+                ("width", "10".into()),
+                ("height", "10".into()),
+                ("fill", PREDICTED.into()),
+                ("stroke", "#ffffff".into()),
+                ("stroke-width", "1.5".into()),
+            ],
+            None,
+        );
     }
 
     // Step numbers, one label per viewpoint listing every visit ("2,5").

@@ -4,7 +4,7 @@
 
 use resvg::usvg::roxmltree;
 use vln_viz::style::{PREDICTED, TRUTH};
-use vln_viz::{layout, raster, render_svg, EpisodeScene, MapNode};
+use vln_viz::{layout, render_svg, EpisodeScene, MapNode};
 
 fn node(id: &str, x: f64, y: f64, floor_z: f64) -> MapNode {
     MapNode {
@@ -243,10 +243,18 @@ fn floors_get_their_own_panels_and_stairs_are_named() {
     let pred = polylines(&doc, "path-pred");
     // One run per floor: a-b downstairs, c alone upstairs.
     let pos = |i: usize| lay.position(&scene, i).unwrap();
-    assert_eq!(
-        pred.iter().map(|p| p.1.clone()).collect::<Vec<_>>(),
-        vec![vec![pos(0), pos(1)], vec![pos(2)]]
-    );
+    let want = [vec![pos(0), pos(1)], vec![pos(2)]];
+    assert_eq!(pred.len(), want.len());
+    for (run, want) in pred.iter().zip(&want) {
+        assert_eq!(run.1.len(), want.len());
+        for (p, q) in run.1.iter().zip(want) {
+            // The SVG holds coordinates to 0.01 px.
+            assert!(
+                (p.0 - q.0).abs() <= 0.005 && (p.1 - q.1).abs() <= 0.005,
+                "{p:?} vs {q:?}"
+            );
+        }
+    }
     // The b-c stair edge crosses floors and is not drawn in either panel.
     assert_eq!(
         doc.descendants()

@@ -49,7 +49,9 @@ impl std::str::FromStr for Policy {
             "forward" => Ok(Policy::Forward),
             "shortest-to-random" => Ok(Policy::ShortestToRandom),
             "oracle" => Ok(Policy::Oracle),
-            _ => Err(format!("unknown policy {s}: expected random, forward, shortest-to-random or oracle")),
+            _ => Err(format!(
+                "unknown policy {s}: expected random, forward, shortest-to-random or oracle"
+            )),
         }
     }
 }
@@ -72,7 +74,10 @@ pub struct BaselineOutput {
 
 /// Moves to graph viewpoint `vp`, which must be on the map.
 fn go(ep: &mut Episode, vp: usize) -> Result<()> {
-    let node = ep.map().node_of(vp).ok_or_else(|| Error::not_found("map node for viewpoint", ep.graph().id(vp).to_string()))?;
+    let node = ep
+        .map()
+        .node_of(vp)
+        .ok_or_else(|| Error::not_found("map node for viewpoint", ep.graph().id(vp).to_string()))?;
     ep.step(Action::MoveTo(node))
 }
 
@@ -82,13 +87,21 @@ fn unvisited_neighbours(ep: &Episode) -> Vec<usize> {
         .neighbours(obs.vp)
         .iter()
         .map(|&(j, _)| j)
-        .filter(|&j| ep.map().node_of(j).is_none_or(|n| !ep.map().node(n).visited))
+        .filter(|&j| {
+            ep.map()
+                .node_of(j)
+                .is_none_or(|n| !ep.map().node(n).visited)
+        })
         .collect()
 }
 
 /// Some ghost node's viewpoint (when every neighbour was visited).
 fn any_ghost(ep: &Episode, rng: &mut StdRng) -> Option<usize> {
-    let g: Vec<usize> = ep.map().ghosts().map(|i| ep.map().node(i).viewpoint).collect();
+    let g: Vec<usize> = ep
+        .map()
+        .ghosts()
+        .map(|i| ep.map().node(i).viewpoint)
+        .collect();
     (!g.is_empty()).then(|| g[below(rng, g.len())])
 }
 
@@ -116,11 +129,20 @@ pub fn synth_world(dir: &Path) -> Result<SynthWorld> {
 /// Runs `policy` on every instruction of `task`/`split` in the dataset
 /// folder `dir` and scores the trajectories.
 /// `tok` is needed only when the annotation files carry no `instr_encodings`.
-pub fn run_baseline(dir: &Path, task: Task, split: &str, policy: Policy, seed: u64, tok: Option<&InstrTokenizer>) -> Result<BaselineOutput> {
+pub fn run_baseline(
+    dir: &Path,
+    task: Task,
+    split: &str,
+    policy: Policy,
+    seed: u64,
+    tok: Option<&InstrTokenizer>,
+) -> Result<BaselineOutput> {
     let conn = Connectivity::new(dir.join("connectivity"))?;
     let obj2vps = match task {
         Task::Reverie => {
-            let src = bbox_source(dir).ok_or_else(|| Error::invalid(dir.join("REVERIE"), "BBox", "missing BBox/ or BBoxes.json"))?;
+            let src = bbox_source(dir).ok_or_else(|| {
+                Error::invalid(dir.join("REVERIE"), "BBox", "missing BBox/ or BBoxes.json")
+            })?;
             Some(Obj2Vps::load(&src, None)?)
         }
         Task::R2r => None,
@@ -142,13 +164,21 @@ pub fn run_baseline(dir: &Path, task: Task, split: &str, policy: Policy, seed: u
         };
         let mut ep = Episode::new(&conn, spec)?;
         let graph = ep.graph().clone();
-        let mut rng = stream(seed, 20 + policy as u64, mix(item.instr_id.bytes().fold(0, |h, b| mix(h ^ b as u64))));
+        let mut rng = stream(
+            seed,
+            20 + policy as u64,
+            mix(item.instr_id.bytes().fold(0, |h, b| mix(h ^ b as u64))),
+        );
         let mut pred_obj = None;
         match policy {
             Policy::Random => {
                 for _ in 0..3 + below(&mut rng, 5) {
                     let n = unvisited_neighbours(&ep);
-                    let next = if n.is_empty() { any_ghost(&ep, &mut rng) } else { Some(n[below(&mut rng, n.len())]) };
+                    let next = if n.is_empty() {
+                        any_ghost(&ep, &mut rng)
+                    } else {
+                        Some(n[below(&mut rng, n.len())])
+                    };
                     match next {
                         Some(v) if !ep.done() => go(&mut ep, v)?,
                         _ => break,
@@ -163,7 +193,11 @@ pub fn run_baseline(dir: &Path, task: Task, split: &str, policy: Policy, seed: u
                         .candidates
                         .iter()
                         .filter(|c| n.contains(&c.viewpoint))
-                        .min_by(|a, b| wrap_pi(a.heading - obs.heading).abs().total_cmp(&wrap_pi(b.heading - obs.heading).abs()))
+                        .min_by(|a, b| {
+                            wrap_pi(a.heading - obs.heading)
+                                .abs()
+                                .total_cmp(&wrap_pi(b.heading - obs.heading).abs())
+                        })
                         .map(|c| c.viewpoint);
                     match best.or_else(|| any_ghost(&ep, &mut rng)) {
                         Some(v) if !ep.done() => go(&mut ep, v)?,
@@ -182,14 +216,19 @@ pub fn run_baseline(dir: &Path, task: Task, split: &str, policy: Policy, seed: u
                 })?;
                 let start = ep.observe().vp;
                 let goal_vp: Option<String> = match task {
-                    Task::R2r => resolve_r2r(house, &item.instruction).map(|v| house.viewpoints[v].id.clone()),
+                    Task::R2r => resolve_r2r(house, &item.instruction)
+                        .map(|v| house.viewpoints[v].id.clone()),
                     Task::Reverie => resolve_reverie(house, &item.instruction).and_then(|o| {
                         pred_obj = Some(house.objects[o].id.to_string());
                         // The nearest viewpoint from which the object is visible.
                         let vps = &synth::paths::obj2vps(house)[o];
                         vps.iter()
                             .filter_map(|&v| graph.index_of(&house.viewpoints[v].id))
-                            .min_by(|&a, &b| graph.distance(start, a).total_cmp(&graph.distance(start, b)))
+                            .min_by(|&a, &b| {
+                                graph
+                                    .distance(start, a)
+                                    .total_cmp(&graph.distance(start, b))
+                            })
                             .map(|g| graph.id(g).to_string())
                     }),
                 };
@@ -203,7 +242,10 @@ pub fn run_baseline(dir: &Path, task: Task, split: &str, policy: Policy, seed: u
     }
     let gt = GroundTruth::load(task, &data.file)?;
     let report = score_predictions(&gt, &conn, obj2vps.as_ref(), &preds)?;
-    Ok(BaselineOutput { predictions: preds, report })
+    Ok(BaselineOutput {
+        predictions: preds,
+        report,
+    })
 }
 
 /// A markdown table row of the headline metrics.
@@ -211,7 +253,23 @@ pub fn summary_row(policy: Policy, task: Task, report: &ScoreReport) -> String {
     let m = report.means_json();
     let f = |k: &str| m.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
     match task {
-        Task::R2r => format!("| {} | {:.1} | {:.1} | {:.1} | {:.2} | {:.2} |", policy.name(), f("sr"), f("osr"), f("spl"), f("ne"), f("tl")),
-        Task::Reverie => format!("| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} |", policy.name(), f("sr"), f("osr"), f("spl"), f("rgs"), f("tl")),
+        Task::R2r => format!(
+            "| {} | {:.1} | {:.1} | {:.1} | {:.2} | {:.2} |",
+            policy.name(),
+            f("sr"),
+            f("osr"),
+            f("spl"),
+            f("ne"),
+            f("tl")
+        ),
+        Task::Reverie => format!(
+            "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} |",
+            policy.name(),
+            f("sr"),
+            f("osr"),
+            f("spl"),
+            f("rgs"),
+            f("tl")
+        ),
     }
 }

@@ -169,10 +169,10 @@ pub fn check_dataset(dir: &Path, opts: &CheckOptions) -> CheckReport {
     }
     let conn = check_connectivity(&mut c, dir);
     let episodes = check_annotations(&mut c, dir, opts, conn.as_ref());
-    let used = used_viewpoints(&mut c, conn.as_ref(), &episodes);
+    let used = used_viewpoints(conn.as_ref(), &episodes);
     check_views(&mut c, dir, opts, &used);
     if opts.task == Task::Reverie {
-        check_reverie(&mut c, dir, opts, &episodes);
+        check_reverie(&mut c, dir, &episodes);
     }
     CheckReport { dir: dir.to_path_buf(), task: opts.task, findings: c.findings }
 }
@@ -298,8 +298,7 @@ fn check_paths(c: &mut Checker, file: &Path, conn: &Connectivity, eps: &[Episode
 
 /// All (scan, viewpoint) nodes of the scans the annotations use: an agent
 /// can stand on any of them, so each needs view features.
-fn used_viewpoints(c: &mut Checker, conn: Option<&Connectivity>, episodes: &[(String, Vec<Episode>)]) -> BTreeSet<(String, String)> {
-    let _ = c;
+fn used_viewpoints(conn: Option<&Connectivity>, episodes: &[(String, Vec<Episode>)]) -> BTreeSet<(String, String)> {
     let Some(conn) = conn else { return BTreeSet::new() };
     let scans: BTreeSet<&str> = episodes.iter().flat_map(|(_, e)| e.iter().map(|e| e.scan.as_str())).collect();
     let mut out = BTreeSet::new();
@@ -360,7 +359,7 @@ fn check_views(c: &mut Checker, dir: &Path, opts: &CheckOptions, used: &BTreeSet
     );
 }
 
-fn check_reverie(c: &mut Checker, dir: &Path, opts: &CheckOptions, episodes: &[(String, Vec<Episode>)]) {
+fn check_reverie(c: &mut Checker, dir: &Path, episodes: &[(String, Vec<Episode>)]) {
     let Some(src) = bbox_source(dir) else {
         c.push(Level::Error, dir.join("REVERIE").join("BBox"), "missing (and no REVERIE/BBoxes.json): goal viewpoints unknown");
         return;
@@ -379,7 +378,7 @@ fn check_reverie(c: &mut Checker, dir: &Path, opts: &CheckOptions, episodes: &[(
             c.push(Level::Error, dir.join("features").join(OBJECT_FILES[0]), format!("missing (also looked for {})", OBJECT_FILES[1]));
             None
         }
-        Some(f) => match ObjectFeatureStore::open_with(&f, usize::MAX, 0) {
+        Some(f) => match ObjectFeatureStore::open_with(&f, usize::MAX, 4096) {
             Ok(s) => Some(s),
             Err(e) => {
                 c.push(Level::Error, &f, e.to_string());
@@ -387,7 +386,6 @@ fn check_reverie(c: &mut Checker, dir: &Path, opts: &CheckOptions, episodes: &[(
             }
         },
     };
-    let mut decoded = 0;
     for (split, eps) in episodes {
         let area = dir.join("REVERIE").join(format!("REVERIE_{split}.json"));
         let (mut no_goal, mut end_off, mut not_in_feats, mut bad) = (BTreeSet::new(), BTreeSet::new(), BTreeSet::new(), Vec::new());
@@ -405,11 +403,7 @@ fn check_reverie(c: &mut Checker, dir: &Path, opts: &CheckOptions, episodes: &[(
                 // DUET's grounding label needs the target among the objects
                 // seen from at least one goal viewpoint.
                 let mut found = false;
-                for vp in goals {
-                    if decoded >= opts.decode && !store.contains(&e.scan, vp) {
-                        continue;
-                    }
-                    decoded += 1;
+                for vp in goals.iter().filter(|vp| store.contains(&e.scan, vp)) {
                     match store.get(&e.scan, vp) {
                         Ok(o) => found |= o.obj_ids.iter().any(|id| id == obj),
                         Err(err) => bad.push(err.to_string()),

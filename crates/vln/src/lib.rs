@@ -5,6 +5,7 @@
 //! -> batches -> (network, elsewhere) -> actions -> trajectories -> metrics.
 
 pub mod annotations;
+pub mod batch;
 pub mod baselines;
 pub mod check;
 pub mod tokenizer;
@@ -14,6 +15,7 @@ pub mod expert;
 pub mod features;
 pub mod geometry;
 pub mod graph;
+pub mod loader;
 pub mod metrics;
 pub mod preds;
 pub mod synth;

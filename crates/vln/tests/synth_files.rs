@@ -17,7 +17,15 @@ use vln::synth::{generate, Split, SynthConfig, SynthWorld};
 use vln::tokenizer::InstrTokenizer;
 
 fn cfg() -> SynthConfig {
-    SynthConfig { seed: 11, houses: 8, logit_dim: 0, train_paths: 6, val_seen_paths: 2, unseen_paths: 12, ..SynthConfig::default() }
+    SynthConfig {
+        seed: 11,
+        houses: 8,
+        logit_dim: 0,
+        train_paths: 6,
+        val_seen_paths: 2,
+        unseen_paths: 12,
+        ..SynthConfig::default()
+    }
 }
 
 /// One world written once for all tests of this file.
@@ -28,7 +36,8 @@ fn folder() -> &'static (SynthWorld, PathBuf) {
         // A fixed name: each run replaces the previous run's folder instead of piling up.
         let dir = std::env::temp_dir().join("cosmo_synth_files_test");
         let _ = std::fs::remove_dir_all(&dir);
-        let vocab = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/bert/vocab.txt");
+        let vocab =
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/bert/vocab.txt");
         let tok = InstrTokenizer::from_vocab(&vocab).expect("fixture vocab");
         write_world(&w, &dir, Some(&tok)).expect("write_world");
         (w, dir)
@@ -54,7 +63,10 @@ fn connectivity_loader_reads_the_houses() {
             let p = g.position(gi);
             assert!((0..3).all(|k| (p[k] - v.pos[k]).abs() < 1e-9));
             let mut nb: Vec<&str> = g.neighbours(gi).iter().map(|&(j, _)| g.id(j)).collect();
-            let mut want: Vec<&str> = h.adj[i].iter().map(|&j| h.viewpoints[j].id.as_str()).collect();
+            let mut want: Vec<&str> = h.adj[i]
+                .iter()
+                .map(|&j| h.viewpoints[j].id.as_str())
+                .collect();
             nb.sort();
             want.sort();
             assert_eq!(nb, want, "{} {}", h.scan, v.id);
@@ -69,11 +81,23 @@ fn annotation_loaders_read_every_split() {
     for (task, items) in [(Task::R2r, &w.r2r), (Task::Reverie, &w.reverie)] {
         for s in [Split::Train, Split::ValSeen, Split::ValUnseen, Split::Test] {
             let d = load_split(dir, task, s.name(), None, Some(&o2v)).unwrap();
-            let n = items.iter().filter(|i| i.split == s).map(|i| i.instructions.len()).sum::<usize>();
+            let n = items
+                .iter()
+                .filter(|i| i.split == s)
+                .map(|i| i.instructions.len())
+                .sum::<usize>();
             assert_eq!(d.items.len(), n, "{task:?} {}", s.name());
-            assert!(d.items.iter().all(|i| i.instr_encoding.len() > 5 && i.instr_encoding[0] == 101), "[CLS] first");
+            assert!(
+                d.items
+                    .iter()
+                    .all(|i| i.instr_encoding.len() > 5 && i.instr_encoding[0] == 101),
+                "[CLS] first"
+            );
             if s == Split::Test {
-                assert!(d.episodes.iter().all(|e| e.path.len() == 1), "test files hold only the start");
+                assert!(
+                    d.episodes.iter().all(|e| e.path.len() == 1),
+                    "test files hold only the start"
+                );
             }
         }
     }
@@ -83,7 +107,10 @@ fn annotation_loaders_read_every_split() {
         let h = w.house(&item.scan).unwrap();
         let obj: u32 = item.obj_id.as_ref().unwrap().parse().unwrap();
         let o = h.objects.iter().position(|x| x.id == obj).unwrap();
-        let mut want: Vec<&str> = vln::synth::paths::obj2vps(h)[o].iter().map(|&v| h.viewpoints[v].id.as_str()).collect();
+        let mut want: Vec<&str> = vln::synth::paths::obj2vps(h)[o]
+            .iter()
+            .map(|&v| h.viewpoints[v].id.as_str())
+            .collect();
         let mut got: Vec<&str> = item.goals.iter().map(String::as_str).collect();
         want.sort();
         got.sort();
@@ -129,7 +156,15 @@ fn evaluator_scores_ground_truth_paths_perfectly() {
         .iter()
         .map(|i| Prediction {
             instr_id: i.instr_id.clone(),
-            trajectory: i.path.iter().map(|v| TrajPoint { viewpoint: v.clone(), heading: Some(0.0), elevation: Some(0.0) }).collect(),
+            trajectory: i
+                .path
+                .iter()
+                .map(|v| TrajPoint {
+                    viewpoint: v.clone(),
+                    heading: Some(0.0),
+                    elevation: Some(0.0),
+                })
+                .collect(),
             pred_obj_id: None,
         })
         .collect();
@@ -143,15 +178,28 @@ fn evaluator_scores_ground_truth_paths_perfectly() {
 #[test]
 fn baselines_are_low_and_the_oracle_is_high() {
     let (_, dir) = folder();
-    let sr = |task, p| run_baseline(dir, task, "val_unseen", p, 0, None).unwrap().report.means_json()["sr"].as_f64().unwrap();
+    let sr = |task, p| {
+        run_baseline(dir, task, "val_unseen", p, 0, None)
+            .unwrap()
+            .report
+            .means_json()["sr"]
+            .as_f64()
+            .unwrap()
+    };
     let random = sr(Task::R2r, Policy::Random);
     let forward = sr(Task::R2r, Policy::Forward);
     let oracle = sr(Task::R2r, Policy::Oracle);
     assert!(random < 25.0, "random SR {random}");
     assert!(forward < 30.0, "forward SR {forward}");
     assert!(oracle > 90.0, "oracle SR {oracle}");
-    let r = run_baseline(dir, Task::Reverie, "val_unseen", Policy::Oracle, 0, None).unwrap().report.means_json();
-    assert!(r["sr"].as_f64().unwrap() > 90.0 && r["rgs"].as_f64().unwrap() > 90.0, "{r}");
+    let r = run_baseline(dir, Task::Reverie, "val_unseen", Policy::Oracle, 0, None)
+        .unwrap()
+        .report
+        .means_json();
+    assert!(
+        r["sr"].as_f64().unwrap() > 90.0 && r["rgs"].as_f64().unwrap() > 90.0,
+        "{r}"
+    );
 }
 
 #[test]
@@ -178,7 +226,13 @@ fn folder_readme_and_config_round_trip() {
 
 #[test]
 fn odd_feature_widths_are_refused_with_a_clear_error() {
-    let w = generate(&SynthConfig { houses: 1, feature_dim: 64, train_paths: 1, val_seen_paths: 0, ..SynthConfig::default() });
+    let w = generate(&SynthConfig {
+        houses: 1,
+        feature_dim: 64,
+        train_paths: 1,
+        val_seen_paths: 0,
+        ..SynthConfig::default()
+    });
     let dir = std::env::temp_dir().join(format!("cosmo_synth_odd_{}", std::process::id()));
     let e = write_world(&w, &dir, None).unwrap_err().to_string();
     assert!(e.contains("feature_dim") && e.contains("768"), "{e}");
@@ -194,5 +248,21 @@ fn real_statistics_match_r2r_published_figures() {
     assert_eq!(s.scans, 90);
     assert!((s.degree - 4.06).abs() < 0.05, "{}", s.degree);
     assert!((s.edge_m - 2.27).abs() < 0.05, "{}", s.edge_m);
-    assert!((s.r2r.metres.mean - 9.9).abs() < 0.5, "{}", s.r2r.metres.mean);
+    assert!(
+        (s.r2r.metres.mean - 9.9).abs() < 0.5,
+        "{}",
+        s.r2r.metres.mean
+    );
+}
+
+#[test]
+fn dataset_check_accepts_the_folder_unchanged() {
+    use vln::check::{check_dataset, CheckOptions};
+    let (_, dir) = folder();
+    for task in [Task::R2r, Task::Reverie] {
+        let mut opts = CheckOptions::new(task);
+        opts.decode = usize::MAX;
+        let r = check_dataset(dir, &opts);
+        assert!(r.is_ok() && r.warnings() == 0, "{}", r.render());
+    }
 }

@@ -27,7 +27,15 @@ fn small(seed: u64) -> SynthWorld {
 fn same_seed_same_world_other_seed_other_world() {
     let (a, b, c) = (small(7), small(7), small(8));
     let key = |w: &SynthWorld| -> Vec<String> {
-        w.r2r.iter().map(|i| format!("{}:{:?}:{}:{:?}", w.houses[i.house].scan, i.path, i.heading, i.instructions)).collect()
+        w.r2r
+            .iter()
+            .map(|i| {
+                format!(
+                    "{}:{:?}:{}:{:?}",
+                    w.houses[i.house].scan, i.path, i.heading, i.instructions
+                )
+            })
+            .collect()
     };
     assert_eq!(key(&a), key(&b));
     assert_ne!(key(&a), key(&c));
@@ -42,7 +50,11 @@ fn graphs_look_like_r2r() {
     let (mut deg, mut nodes, mut len, mut edges) = (0usize, 0usize, 0.0, 0usize);
     for h in &w.houses {
         let (d, _) = dijkstra(h, 0);
-        assert!(d.iter().all(|x| x.is_finite()), "{} is not connected", h.scan);
+        assert!(
+            d.iter().all(|x| x.is_finite()),
+            "{} is not connected",
+            h.scan
+        );
         for i in 0..h.n() {
             assert!(!h.adj[i].contains(&i));
             for &j in &h.adj[i] {
@@ -58,7 +70,12 @@ fn graphs_look_like_r2r() {
         // Every viewpoint lies inside its room's rectangle.
         for v in &h.viewpoints {
             let r = &h.rooms[v.room];
-            assert!(r.contains(v.pos[0], v.pos[1]), "{} outside its {:?}", v.id, r.kind);
+            assert!(
+                r.contains(v.pos[0], v.pos[1]),
+                "{} outside its {:?}",
+                v.id,
+                r.kind
+            );
         }
         for o in &h.objects {
             assert!(CATEGORIES[o.category].rooms.contains(&h.rooms[o.room].kind));
@@ -73,7 +90,12 @@ fn graphs_look_like_r2r() {
 #[test]
 fn splits_hold_out_houses() {
     let w = small(2);
-    let scans = |s: Split| -> HashSet<usize> { w.r2r_split(s).chain(w.reverie_split(s)).map(|i| i.house).collect() };
+    let scans = |s: Split| -> HashSet<usize> {
+        w.r2r_split(s)
+            .chain(w.reverie_split(s))
+            .map(|i| i.house)
+            .collect()
+    };
     let train = scans(Split::Train);
     assert!(scans(Split::ValSeen).is_subset(&train));
     assert!(scans(Split::ValUnseen).is_disjoint(&train));
@@ -87,13 +109,28 @@ fn splits_hold_out_houses() {
 fn turn_sign(text: &str) -> Option<f64> {
     // The first turn phrase of the instruction, if it opens with one.
     let t = text.to_lowercase();
-    let t = t.trim_start_matches("from where you are, ").trim_start_matches("starting here, ").trim_start_matches("okay, ");
-    for (p, s) in [("turn left", -1.0), ("make a left", -1.0), ("take a left", -1.0), ("go left", -1.0), ("hang a left", -1.0)] {
+    let t = t
+        .trim_start_matches("from where you are, ")
+        .trim_start_matches("starting here, ")
+        .trim_start_matches("okay, ");
+    for (p, s) in [
+        ("turn left", -1.0),
+        ("make a left", -1.0),
+        ("take a left", -1.0),
+        ("go left", -1.0),
+        ("hang a left", -1.0),
+    ] {
         if t.starts_with(p) {
             return Some(s);
         }
     }
-    for (p, s) in [("turn right", 1.0), ("make a right", 1.0), ("take a right", 1.0), ("go right", 1.0), ("hang a right", 1.0)] {
+    for (p, s) in [
+        ("turn right", 1.0),
+        ("make a right", 1.0),
+        ("take a right", 1.0),
+        ("go right", 1.0),
+        ("hang a right", 1.0),
+    ] {
         if t.starts_with(p) {
             return Some(s);
         }
@@ -115,16 +152,24 @@ fn r2r_paths_and_instructions_are_grounded() {
         let (d, _) = dijkstra(h, it.path[0]);
         assert!((d[*it.path.last().unwrap()] - len).abs() < 1e-6);
         assert_eq!(it.instructions.len(), 3);
-        let seen: Vec<usize> = it.path.iter().flat_map(|&v| seen_objects(h, v).into_iter().map(|s| s.obj)).collect();
+        let seen: Vec<usize> = it
+            .path
+            .iter()
+            .flat_map(|&v| seen_objects(h, v).into_iter().map(|s| s.obj))
+            .collect();
         for ins in &it.instructions {
             let n = ins.split_whitespace().count();
             assert!((10..=60).contains(&n), "{n} words: {ins}");
             assert_eq!(resolve_r2r(h, ins), it.path.last().copied(), "{ins}");
             // Every object named is visible from some viewpoint of the path.
             for m in mentions(ins) {
-                if let Mention::Object { category, colour, .. } = m {
+                if let Mention::Object {
+                    category, colour, ..
+                } = m
+                {
                     assert!(
-                        seen.iter().any(|&o| h.objects[o].category == category && colour.is_none_or(|c| h.objects[o].attrs.colour == c)),
+                        seen.iter().any(|&o| h.objects[o].category == category
+                            && colour.is_none_or(|c| h.objects[o].attrs.colour == c)),
                         "{} not visible along the path: {ins}",
                         CATEGORIES[category].name
                     );
@@ -134,12 +179,18 @@ fn r2r_paths_and_instructions_are_grounded() {
             if let Some(sign) = turn_sign(ins) {
                 let (a, b) = (h.viewpoints[it.path[0]].pos, h.viewpoints[it.path[1]].pos);
                 let rel = wrap(heading_to(a, b) - it.heading).to_degrees();
-                assert!(rel * sign > 60.0 && rel.abs() < 150.0, "'{ins}' but the first move turns {rel:.0} deg");
+                assert!(
+                    rel * sign > 60.0 && rel.abs() < 150.0,
+                    "'{ins}' but the first move turns {rel:.0} deg"
+                );
                 turns_checked += 1;
             }
         }
     }
-    assert!(turns_checked > 10, "only {turns_checked} leading turns checked");
+    assert!(
+        turns_checked > 10,
+        "only {turns_checked} leading turns checked"
+    );
 }
 
 #[test]
@@ -151,13 +202,22 @@ fn reverie_targets_are_present_and_named() {
         for it in w.reverie.iter().filter(|i| i.house == h) {
             let t = it.target.unwrap();
             let end = *it.path.last().unwrap();
-            assert!(o2v[t].contains(&end), "path does not end where the target is visible");
+            assert!(
+                o2v[t].contains(&end),
+                "path does not end where the target is visible"
+            );
             assert!(hdist(house.viewpoints[end].pos, house.objects[t].pos) <= 3.0 + 1e-9);
             for ins in &it.instructions {
                 let name = CATEGORIES[house.objects[t].category].name;
-                assert!(ins.to_lowercase().contains(name), "{ins} does not name {name}");
+                assert!(
+                    ins.to_lowercase().contains(name),
+                    "{ins} does not name {name}"
+                );
                 let room = house.rooms[house.objects[t].room].kind;
-                assert!(room.names().iter().any(|n| ins.to_lowercase().contains(n)), "{ins} does not name the {room:?}");
+                assert!(
+                    room.names().iter().any(|n| ins.to_lowercase().contains(n)),
+                    "{ins} does not name the {room:?}"
+                );
                 assert_eq!(resolve_reverie(house, ins), Some(t), "{ins}");
             }
         }
@@ -170,11 +230,19 @@ fn instruction_phrasing_varies() {
     let w = small(5);
     let all: Vec<&String> = w.r2r.iter().flat_map(|i| &i.instructions).collect();
     let distinct: HashSet<&String> = all.iter().copied().collect();
-    assert!(distinct.len() * 100 >= all.len() * 95, "{} distinct of {}", distinct.len(), all.len());
+    assert!(
+        distinct.len() * 100 >= all.len() * 95,
+        "{} distinct of {}",
+        distinct.len(),
+        all.len()
+    );
     let lens: Vec<usize> = all.iter().map(|s| s.split_whitespace().count()).collect();
     let (lo, hi) = (*lens.iter().min().unwrap(), *lens.iter().max().unwrap());
     assert!(lo <= 14 && hi >= 35, "lengths span only {lo}-{hi}");
-    let openers: HashSet<String> = all.iter().map(|s| s.split_whitespace().take(2).collect::<Vec<_>>().join(" ")).collect();
+    let openers: HashSet<String> = all
+        .iter()
+        .map(|s| s.split_whitespace().take(2).collect::<Vec<_>>().join(" "))
+        .collect();
     assert!(openers.len() >= 15, "{} distinct openings", openers.len());
 }
 
@@ -186,7 +254,10 @@ fn cos(a: &[f32], b: &[f32]) -> f32 {
 #[test]
 fn adjacent_views_correlate_more_than_opposite_views() {
     let w = small(6);
-    let (fd, row) = (w.config.feature_dim, w.config.feature_dim + w.config.logit_dim);
+    let (fd, row) = (
+        w.config.feature_dim,
+        w.config.feature_dim + w.config.logit_dim,
+    );
     let (mut near, mut far, mut n) = (0.0, 0.0, 0);
     for h in 0..w.houses.len() {
         for v in 0..w.houses[h].n().min(6) {
@@ -210,7 +281,10 @@ fn adjacent_views_correlate_more_than_opposite_views() {
 #[test]
 fn room_kind_is_linearly_recognisable_in_unseen_houses() {
     let w = small(9);
-    let (fd, row) = (w.config.feature_dim, w.config.feature_dim + w.config.logit_dim);
+    let (fd, row) = (
+        w.config.feature_dim,
+        w.config.feature_dim + w.config.logit_dim,
+    );
     let mut sums = vec![vec![0f64; fd]; ROOM_KINDS.len()];
     let mut counts = vec![0usize; ROOM_KINDS.len()];
     let (mut right, mut total) = (0, 0);
@@ -238,8 +312,12 @@ fn room_kind_is_linearly_recognisable_in_unseen_houses() {
                         .filter(|&c| counts[c] > 0)
                         .max_by(|&a, &b| {
                             let score = |c: usize| -> f64 {
-                                let cen: Vec<f64> = sums[c].iter().map(|s| s / counts[c] as f64).collect();
-                                -cen.iter().zip(&m).map(|(a, b)| (a - b).powi(2)).sum::<f64>()
+                                let cen: Vec<f64> =
+                                    sums[c].iter().map(|s| s / counts[c] as f64).collect();
+                                -cen.iter()
+                                    .zip(&m)
+                                    .map(|(a, b)| (a - b).powi(2))
+                                    .sum::<f64>()
                             };
                             score(a).total_cmp(&score(b))
                         })
@@ -251,7 +329,10 @@ fn room_kind_is_linearly_recognisable_in_unseen_houses() {
         }
     }
     let acc = right as f64 / total as f64;
-    assert!(acc > 0.85, "room-kind probe accuracy {acc:.2} on {total} unseen viewpoints");
+    assert!(
+        acc > 0.85,
+        "room-kind probe accuracy {acc:.2} on {total} unseen viewpoints"
+    );
 }
 
 /// The most probable "ImageNet" class of every view is something the view
@@ -285,7 +366,11 @@ fn logits_put_mass_on_what_is_seen() {
                 }
                 let l = &f[ix * (fd + ld) + fd..(ix + 1) * (fd + ld)];
                 let arg = (0..ld).max_by(|&a, &b| l[a].total_cmp(&l[b])).unwrap();
-                assert!(shown.contains(&arg), "{} view {ix}: top class {arg} not among {shown:?}", vp.id);
+                assert!(
+                    shown.contains(&arg),
+                    "{} view {ix}: top class {arg} not among {shown:?}",
+                    vp.id
+                );
                 checked += 1;
             }
         }

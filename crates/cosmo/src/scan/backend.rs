@@ -57,13 +57,18 @@ fn usable(t: FlexTensor) -> FlexTensor {
     assert_eq!(t.dtype(), DType::F32, "fused scan kernels take f32 tensors");
     let l = t.layout();
     let dims = l.shape().to_vec();
-    let ok = l.strides().iter().zip(&dims).enumerate().all(|(i, (&s, &n))| {
-        if i + 1 == dims.len() {
-            s == 1 || n <= 1
-        } else {
-            s >= 0
-        }
-    });
+    let ok = l
+        .strides()
+        .iter()
+        .zip(&dims)
+        .enumerate()
+        .all(|(i, (&s, &n))| {
+            if i + 1 == dims.len() {
+                s == 1 || n <= 1
+            } else {
+                s >= 0
+            }
+        });
     if ok {
         t
     } else {
@@ -74,7 +79,12 @@ fn usable(t: FlexTensor) -> FlexTensor {
 fn seq(t: &FlexTensor) -> Seq<'_> {
     let l = t.layout();
     let st = l.strides();
-    Seq { data: t.storage::<f32>(), offset: l.start_offset(), batch_stride: st[0] as usize, t_stride: st[1] as usize }
+    Seq {
+        data: t.storage::<f32>(),
+        offset: l.start_offset(),
+        batch_stride: st[0] as usize,
+        t_stride: st[1] as usize,
+    }
 }
 
 /// Small tensors (a, d, dL/dh_T) as one contiguous slice.
@@ -97,13 +107,27 @@ fn dims3(t: &FlexTensor) -> [usize; 3] {
     [s[0], s[1], s[2]]
 }
 
-fn inputs<'a>(u: &'a FlexTensor, delta: &'a FlexTensor, a: &'a [f32], b: &'a FlexTensor) -> ScanInputs<'a> {
+fn inputs<'a>(
+    u: &'a FlexTensor,
+    delta: &'a FlexTensor,
+    a: &'a [f32],
+    b: &'a FlexTensor,
+) -> ScanInputs<'a> {
     let [batch, steps, channels] = dims3(u);
     assert_eq!(dims3(delta), [batch, steps, channels], "delta must match u");
     let state = a.len() / channels.max(1);
     assert_eq!(a.len(), channels * state, "a must be [E, N]");
     assert_eq!(dims3(b), [batch, steps, state], "b must be [batch, T, N]");
-    ScanInputs { batch, steps, channels, state, u: seq(u), delta: seq(delta), a, b: seq(b) }
+    ScanInputs {
+        batch,
+        steps,
+        channels,
+        state,
+        u: seq(u),
+        delta: seq(delta),
+        a,
+        b: seq(b),
+    }
 }
 
 impl ScanBackend for Flex {
@@ -125,7 +149,12 @@ impl ScanBackend for Flex {
         flex(y, vec![inp.batch, inp.steps, inp.channels])
     }
 
-    fn fused_selective_scan_final_state(u: FlexTensor, delta: FlexTensor, a: FlexTensor, b: FlexTensor) -> FlexTensor {
+    fn fused_selective_scan_final_state(
+        u: FlexTensor,
+        delta: FlexTensor,
+        a: FlexTensor,
+        b: FlexTensor,
+    ) -> FlexTensor {
         let (u, delta, b) = (usable(u), usable(delta), usable(b));
         let a = dense(&a);
         let inp = inputs(&u, &delta, a.as_slice().unwrap(), &b);
@@ -140,9 +169,23 @@ impl ScanGradKernels for Flex {
         let (u, delta, b, c, gy) = (usable(u), usable(delta), usable(b), usable(c), usable(gy));
         let (a, d) = (dense(&a), dense(&d));
         let inp = inputs(&u, &delta, a.as_slice().unwrap(), &b);
-        assert_eq!(dims3(&gy), [inp.batch, inp.steps, inp.channels], "dL/dy must match y");
-        let g = kernels::backward(&inp, Upstream::Output { gy: seq(&gy), c: seq(&c), d: d.as_slice().unwrap() });
-        let (bte, btn) = (vec![inp.batch, inp.steps, inp.channels], vec![inp.batch, inp.steps, inp.state]);
+        assert_eq!(
+            dims3(&gy),
+            [inp.batch, inp.steps, inp.channels],
+            "dL/dy must match y"
+        );
+        let g = kernels::backward(
+            &inp,
+            Upstream::Output {
+                gy: seq(&gy),
+                c: seq(&c),
+                d: d.as_slice().unwrap(),
+            },
+        );
+        let (bte, btn) = (
+            vec![inp.batch, inp.steps, inp.channels],
+            vec![inp.batch, inp.steps, inp.state],
+        );
         [
             flex(g.gu, bte.clone()),
             flex(g.gdelta, bte),
@@ -153,13 +196,20 @@ impl ScanGradKernels for Flex {
         ]
     }
 
-    fn fused_selective_scan_final_state_backward(inputs_: [FlexTensor; 4], gh: FlexTensor) -> [FlexTensor; 4] {
+    fn fused_selective_scan_final_state_backward(
+        inputs_: [FlexTensor; 4],
+        gh: FlexTensor,
+    ) -> [FlexTensor; 4] {
         let [u, delta, a, b] = inputs_;
         let (u, delta, b) = (usable(u), usable(delta), usable(b));
         let (a, gh) = (dense(&a), dense(&gh));
         let inp = inputs(&u, &delta, a.as_slice().unwrap(), &b);
         let gh = gh.as_slice::<f32>().unwrap();
-        assert_eq!(gh.len(), inp.batch * inp.channels * inp.state, "dL/dh_T must match h_T");
+        assert_eq!(
+            gh.len(),
+            inp.batch * inp.channels * inp.state,
+            "dL/dh_T must match h_T"
+        );
         let g = kernels::backward(&inp, Upstream::FinalState { gh });
         let bte = vec![inp.batch, inp.steps, inp.channels];
         [
@@ -179,9 +229,16 @@ struct ScanBackward;
 impl<B: ScanBackend + ScanGradKernels> Backward<B, 6> for ScanBackward {
     type State = [NodeId; 6];
 
-    fn backward(self, ops: Ops<Self::State, 6>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
+    fn backward(
+        self,
+        ops: Ops<Self::State, 6>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
         let grad = grads.consume::<B>(&ops.node);
-        let inputs = ops.state.map(|id| checkpointer.retrieve_node_output::<FloatTensor<B>>(id));
+        let inputs = ops
+            .state
+            .map(|id| checkpointer.retrieve_node_output::<FloatTensor<B>>(id));
         let out = B::fused_selective_scan_backward(inputs, grad);
         for (parent, g) in ops.parents.into_iter().zip(out) {
             if let Some(node) = parent {
@@ -197,9 +254,16 @@ struct FinalStateBackward;
 impl<B: ScanBackend + ScanGradKernels> Backward<B, 4> for FinalStateBackward {
     type State = [NodeId; 4];
 
-    fn backward(self, ops: Ops<Self::State, 4>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
+    fn backward(
+        self,
+        ops: Ops<Self::State, 4>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
         let grad = grads.consume::<B>(&ops.node);
-        let inputs = ops.state.map(|id| checkpointer.retrieve_node_output::<FloatTensor<B>>(id));
+        let inputs = ops
+            .state
+            .map(|id| checkpointer.retrieve_node_output::<FloatTensor<B>>(id));
         let out = B::fused_selective_scan_final_state_backward(inputs, grad);
         for (parent, g) in ops.parents.into_iter().zip(out) {
             if let Some(node) = parent {
@@ -241,7 +305,11 @@ impl<B: ScanBackend + ScanGradKernels, C: CheckpointStrategy> ScanBackend for Au
     ) -> FloatTensor<Self> {
         let t = [u, delta, a, b];
         let nodes = [0, 1, 2, 3].map(|i| t[i].node());
-        match FinalStateBackward.prepare::<C>(nodes).compute_bound().stateful() {
+        match FinalStateBackward
+            .prepare::<C>(nodes)
+            .compute_bound()
+            .stateful()
+        {
             OpsKind::Tracked(mut prep) => {
                 let state = [0, 1, 2, 3].map(|i| prep.checkpoint(&t[i]));
                 let [u, delta, a, b] = t.map(|x| x.into_primitive());

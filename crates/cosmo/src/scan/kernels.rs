@@ -7,7 +7,7 @@
 //! The backward pass recomputes a block's states (cheaper than storing
 //! [batch, T, E, N] in the forward pass), then runs the reverse recurrence.
 
-use super::exp::exp;
+use super::exp::{exp, fma};
 use rayon::prelude::*;
 
 /// Lanes per channel block.
@@ -28,7 +28,12 @@ pub struct Seq<'a> {
 impl<'a> Seq<'a> {
     /// A contiguous [batch, t, x] buffer.
     pub fn contiguous(data: &'a [f32], t: usize, x: usize) -> Self {
-        Seq { data, offset: 0, batch_stride: t * x, t_stride: x }
+        Seq {
+            data,
+            offset: 0,
+            batch_stride: t * x,
+            t_stride: x,
+        }
     }
     #[inline(always)]
     fn row(&self, bi: usize, t: usize) -> usize {
@@ -73,6 +78,21 @@ impl Out {
     unsafe fn write(self, i: usize, v: f32) {
         unsafe { *self.0.add(i) = v }
     }
+    /// The first `w` lanes at i.. (one vector store when w = W). `v` by
+    /// value: a reference would pin the caller's accumulator to the stack.
+    /// Safety: as `write`, for i..i + w.
+    #[inline(always)]
+    unsafe fn write_lanes(self, i: usize, v: Lanes, w: usize) {
+        unsafe {
+            if w == W {
+                std::ptr::copy_nonoverlapping(v.as_ptr(), self.0.add(i), W);
+            } else {
+                for (j, x) in v.iter().take(w).enumerate() {
+                    *self.0.add(i + j) = *x;
+                }
+            }
+        }
+    }
 }
 
 fn blocks(channels: usize) -> usize {
@@ -91,10 +111,11 @@ fn a_block(inp: &ScanInputs, e0: usize, w: usize, al: &mut [Lanes]) {
     }
 }
 
-/// Runs `f` on the best instruction set available (the body is inlined into
-/// each wrapper, so it is compiled for that set).
+/// Runs `$body` compiled for the best instruction set available: the body
+/// is inlined into a `#[target_feature]` wrapper, with the const `$fma`
+/// telling the kernels whether `mul_add` is a native instruction.
 macro_rules! dispatch {
-    ($body:expr) => {{
+    ($fma:ident => $body:expr) => {{
         #[cfg(target_arch = "x86_64")]
         {
             #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
@@ -106,16 +127,22 @@ macro_rules! dispatch {
                 f()
             }
             if std::arch::is_x86_feature_detected!("avx512f") {
-                unsafe { v4($body) }
-            } else if std::arch::is_x86_feature_detected!("avx2") {
-                unsafe { v3($body) }
+                const $fma: bool = true;
+                unsafe { v4(|| $body) }
+            } else if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                const $fma: bool = true;
+                unsafe { v3(|| $body) }
             } else {
-                ($body)()
+                const $fma: bool = false;
+                $body
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
         {
-            ($body)()
+            const $fma: bool = false;
+            $body
         }
     }};
 }
@@ -123,11 +150,11 @@ macro_rules! dispatch {
 /// One step of the recurrence for one state row: h = exp(dl a) h + du b_k.
 /// Returns exp(dl a) for the backward pass.
 #[inline(always)]
-fn advance(h: &mut Lanes, ak: &Lanes, dl: &Lanes, du: &Lanes, bk: f32) -> Lanes {
+fn advance<const F: bool>(h: &mut Lanes, ak: &Lanes, dl: &Lanes, du: &Lanes, bk: f32) -> Lanes {
     let mut e = ZERO;
     for j in 0..W {
-        e[j] = exp(dl[j] * ak[j]);
-        h[j] = e[j] * h[j] + du[j] * bk;
+        e[j] = flush(exp::<F>(dl[j] * ak[j]));
+        h[j] = flush(fma::<F>(e[j], h[j], du[j] * bk));
     }
     e
 }
@@ -136,7 +163,11 @@ fn advance(h: &mut Lanes, ak: &Lanes, dl: &Lanes, du: &Lanes, bk: f32) -> Lanes 
 /// reach denormals, which cost ~100 cycles per operation on x86.
 #[inline(always)]
 fn flush(x: f32) -> f32 {
-    if x.abs() < 1e-30 { 0.0 } else { x }
+    if x.abs() < 1e-30 {
+        0.0
+    } else {
+        x
+    }
 }
 
 #[inline(always)]
@@ -151,7 +182,7 @@ fn mul(x: &Lanes, y: &Lanes) -> Lanes {
 /// Forward pass of one channel block: writes y (if `c`, `d` given) or the
 /// final state h_T (into `h`).
 #[inline(always)]
-fn forward_block(
+fn forward_block<const F: bool>(
     inp: &ScanInputs,
     cd: Option<(Seq, &[f32])>,
     bi: usize,
@@ -164,6 +195,7 @@ fn forward_block(
     let e0 = blk * W;
     let w = W.min(e_all - e0);
     a_block(inp, e0, w, al);
+    let (h, al) = (&mut h[..n], &al[..n]);
     h.iter_mut().for_each(|r| *r = ZERO);
     let mut dv = ZERO;
     if let Some((_, d)) = cd {
@@ -173,26 +205,22 @@ fn forward_block(
         let dl = inp.delta.lanes(bi, t, e0, w);
         let uu = inp.u.lanes(bi, t, e0, w);
         let du = mul(&dl, &uu);
-        let brow = inp.b.row(bi, t);
+        let brow = &inp.b.data[inp.b.row(bi, t)..][..n];
         match cd {
             Some((c, _)) => {
-                let crow = c.row(bi, t);
+                let crow = &c.data[c.row(bi, t)..][..n];
                 let mut acc = mul(&dv, &uu);
                 for k in 0..n {
-                    let (bk, ck) = (inp.b.data[brow + k], c.data[crow + k]);
-                    advance(&mut h[k], &al[k], &dl, &du, bk);
+                    advance::<F>(&mut h[k], &al[k], &dl, &du, brow[k]);
                     for j in 0..W {
-                        acc[j] += ck * h[k][j];
+                        acc[j] = fma::<F>(crow[k], h[k][j], acc[j]);
                     }
                 }
-                let o = (bi * inp.steps + t) * e_all + e0;
-                for (j, v) in acc.iter().take(w).enumerate() {
-                    unsafe { y.write(o + j, *v) };
-                }
+                unsafe { y.write_lanes((bi * inp.steps + t) * e_all + e0, acc, w) };
             }
             None => {
                 for k in 0..n {
-                    advance(&mut h[k], &al[k], &dl, &du, inp.b.data[brow + k]);
+                    advance::<F>(&mut h[k], &al[k], &dl, &du, brow[k]);
                 }
             }
         }
@@ -214,7 +242,7 @@ fn forward_impl(inp: &ScanInputs, cd: Option<(Seq, &[f32])>, out: &mut [f32]) {
         || (vec![ZERO; inp.state], vec![ZERO; inp.state]),
         |(h, al), task| {
             let (bi, blk) = (task / nb, task % nb);
-            dispatch!(|| forward_block(inp, cd, bi, blk, h, al, ptr));
+            dispatch!(FMA => forward_block::<FMA>(inp, cd, bi, blk, h, al, ptr));
         },
     );
 }
@@ -247,19 +275,25 @@ pub struct ScanGrads {
 /// ([batch, E, N] contiguous).
 #[derive(Clone, Copy)]
 pub enum Upstream<'a> {
-    Output { gy: Seq<'a>, c: Seq<'a>, d: &'a [f32] },
-    FinalState { gh: &'a [f32] },
+    Output {
+        gy: Seq<'a>,
+        c: Seq<'a>,
+        d: &'a [f32],
+    },
+    FinalState {
+        gh: &'a [f32],
+    },
 }
 
 /// Per-task scratch of the backward pass, reused across its blocks.
 struct Scratch {
-    al: Vec<Lanes>,     // [N]
-    hs: Vec<Lanes>,     // [(T + 1) * N] states h_0..h_T
-    decay: Vec<Lanes>,  // [T * N] exp(delta_t a)
-    gh: Vec<Lanes>,     // [N] dL/dh carried backwards
-    ga: Vec<Lanes>,     // [N] per block
-    gb: Vec<Lanes>,     // [T * N] lane partial sums over the chunk's blocks
-    gc: Vec<Lanes>,     // [T * N]
+    al: Vec<Lanes>,    // [N]
+    hs: Vec<Lanes>,    // [(T + 1) * N] states h_0..h_T
+    decay: Vec<Lanes>, // [T * N] exp(delta_t a)
+    gh: Vec<Lanes>,    // [N] dL/dh carried backwards
+    ga: Vec<Lanes>,    // [N] per block
+    gb: Vec<Lanes>,    // [T * N] lane partial sums over the chunk's blocks
+    gc: Vec<Lanes>,    // [T * N]
 }
 
 /// Disjoint outputs of the backward tasks.
@@ -274,36 +308,46 @@ struct BwdOut {
 }
 
 #[inline(always)]
-fn backward_block(inp: &ScanInputs, up: Upstream, bi: usize, blk: usize, s: &mut Scratch, o: BwdOut) {
+fn backward_block<const F: bool>(
+    inp: &ScanInputs,
+    up: Upstream,
+    bi: usize,
+    blk: usize,
+    s: &mut Scratch,
+    o: BwdOut,
+) {
     let (n, t_all, e_all) = (inp.state, inp.steps, inp.channels);
     let e0 = blk * W;
     let w = W.min(e_all - e0);
     a_block(inp, e0, w, &mut s.al);
+    let al = &s.al[..n];
     // Recompute and keep the states and decays of this block.
     s.hs[..n].iter_mut().for_each(|r| *r = ZERO);
     for t in 0..t_all {
         let dl = inp.delta.lanes(bi, t, e0, w);
         let du = mul(&dl, &inp.u.lanes(bi, t, e0, w));
-        let brow = inp.b.row(bi, t);
+        let brow = &inp.b.data[inp.b.row(bi, t)..][..n];
         let (prev, next) = s.hs[t * n..(t + 2) * n].split_at_mut(n);
+        let decay = &mut s.decay[t * n..][..n];
         for k in 0..n {
             next[k] = prev[k];
-            s.decay[t * n + k] = advance(&mut next[k], &s.al[k], &dl, &du, inp.b.data[brow + k]);
+            decay[k] = advance::<F>(&mut next[k], &al[k], &dl, &du, brow[k]);
         }
     }
     // Reverse pass.
-    s.ga.iter_mut().for_each(|r| *r = ZERO);
+    let (ga, gh) = (&mut s.ga[..n], &mut s.gh[..n]);
+    ga.iter_mut().for_each(|r| *r = ZERO);
     let mut dv = ZERO;
     match up {
         Upstream::Output { d, .. } => {
-            s.gh.iter_mut().for_each(|r| *r = ZERO);
+            gh.iter_mut().for_each(|r| *r = ZERO);
             dv[..w].copy_from_slice(&d[e0..e0 + w]);
         }
-        Upstream::FinalState { gh } => {
-            for (k, row) in s.gh.iter_mut().enumerate() {
+        Upstream::FinalState { gh: g } => {
+            for (k, row) in gh.iter_mut().enumerate() {
                 *row = ZERO;
                 for j in 0..w {
-                    row[j] = gh[(bi * e_all + e0 + j) * n + k];
+                    row[j] = g[(bi * e_all + e0 + j) * n + k];
                 }
             }
         }
@@ -313,57 +357,55 @@ fn backward_block(inp: &ScanInputs, up: Upstream, bi: usize, blk: usize, s: &mut
         let dl = inp.delta.lanes(bi, t, e0, w);
         let uu = inp.u.lanes(bi, t, e0, w);
         let du = mul(&dl, &uu);
-        let brow = inp.b.row(bi, t);
-        let (g, crow) = match up {
-            Upstream::Output { gy, c, .. } => (gy.lanes(bi, t, e0, w), Some((c, c.row(bi, t)))),
-            Upstream::FinalState { .. } => (ZERO, None),
-        };
+        let brow = &inp.b.data[inp.b.row(bi, t)..][..n];
+        let (hp, ht) = s.hs[t * n..(t + 2) * n].split_at(n);
+        let decay = &s.decay[t * n..][..n];
+        let gb = &mut s.gb[t * n..][..n];
         let mut gdl = ZERO; // dL/ddelta through the decay
-        let mut sb = ZERO; // sum_k dL/dh_k * b_k: shared by du/ddelta and du/du
-        let gul = mul(&g, &dv);
-        for j in 0..W {
-            gd_acc[j] += g[j] * uu[j];
-        }
-        for k in 0..n {
-            let bk = inp.b.data[brow + k];
-            let ht = &s.hs[(t + 1) * n + k];
-            let hp = &s.hs[t * n + k];
-            let e = &s.decay[t * n + k];
-            let ak = &s.al[k];
-            let mut ghk = s.gh[k];
-            if let Some((c, crow)) = crow {
-                let ck = c.data[crow + k];
-                let gc = &mut s.gc[t * n + k];
+        let mut sb = ZERO; // sum_k dL/dh_k * b_k: shared by dL/ddelta and dL/du
+        let mut gul = ZERO;
+        if let Upstream::Output { gy, c, .. } = up {
+            // y_t = c_t . h_t + d u_t feeds dL/dh_t, dL/dc_t, dL/dd and dL/du.
+            let g = gy.lanes(bi, t, e0, w);
+            let crow = &c.data[c.row(bi, t)..][..n];
+            let gc = &mut s.gc[t * n..][..n];
+            gul = mul(&g, &dv);
+            for j in 0..W {
+                gd_acc[j] = fma::<F>(g[j], uu[j], gd_acc[j]);
+            }
+            for k in 0..n {
                 for j in 0..W {
-                    gc[j] += g[j] * ht[j];
-                    ghk[j] += g[j] * ck;
+                    gc[k][j] = fma::<F>(g[j], ht[k][j], gc[k][j]);
+                    gh[k][j] = fma::<F>(g[j], crow[k], gh[k][j]);
                 }
             }
-            let gb = &mut s.gb[t * n + k];
-            let ga = &mut s.ga[k];
-            let gh = &mut s.gh[k];
+        }
+        for k in 0..n {
+            let (ghk, hpk, ek, ak, bk) = (&mut gh[k], &hp[k], &decay[k], &al[k], brow[k]);
             for j in 0..W {
-                let gde = ghk[j] * hp[j] * e[j]; // dL/d(delta a)
-                gdl[j] += gde * ak[j];
-                ga[j] += gde * dl[j];
-                gb[j] += ghk[j] * du[j];
-                sb[j] += ghk[j] * bk;
-                gh[j] = flush(ghk[j] * e[j]);
+                let gde = ghk[j] * hpk[j] * ek[j]; // dL/d(delta a)
+                gdl[j] = fma::<F>(gde, ak[j], gdl[j]);
+                ga[k][j] = fma::<F>(gde, dl[j], ga[k][j]);
+                gb[k][j] = fma::<F>(ghk[j], du[j], gb[k][j]);
+                sb[j] = fma::<F>(ghk[j], bk, sb[j]);
+                ghk[j] = flush(ghk[j] * ek[j]);
             }
+        }
+        for j in 0..W {
+            gdl[j] = fma::<F>(sb[j], uu[j], gdl[j]);
+            gul[j] = fma::<F>(sb[j], dl[j], gul[j]);
         }
         let row = (bi * t_all + t) * e_all + e0;
-        for j in 0..w {
-            unsafe {
-                o.gdelta.write(row + j, gdl[j] + sb[j] * uu[j]);
-                o.gu.write(row + j, gul[j] + sb[j] * dl[j]);
-            }
+        unsafe {
+            o.gdelta.write_lanes(row, gdl, w);
+            o.gu.write_lanes(row, gul, w);
         }
     }
+    unsafe { o.gd_part.write_lanes(bi * e_all + e0, gd_acc, w) };
     for j in 0..w {
         for k in 0..n {
-            unsafe { o.ga_part.write((bi * e_all + e0 + j) * n + k, s.ga[k][j]) };
+            unsafe { o.ga_part.write((bi * e_all + e0 + j) * n + k, ga[k][j]) };
         }
-        unsafe { o.gd_part.write(bi * e_all + e0 + j, gd_acc[j]) };
     }
 }
 
@@ -373,7 +415,9 @@ pub fn backward(inp: &ScanInputs, up: Upstream) -> ScanGrads {
     let nb = blocks(e_all);
     // Enough tasks to balance the pool, few enough that the per-chunk partial
     // sums of gb/gc stay small.
-    let chunks = (4 * rayon::current_num_threads()).div_ceil(bs.max(1)).clamp(1, nb.max(1));
+    let chunks = (4 * rayon::current_num_threads())
+        .div_ceil(bs.max(1))
+        .clamp(1, nb.max(1));
     let per_chunk = nb.div_ceil(chunks);
     let chunks = nb.div_ceil(per_chunk.max(1)).max(1);
     let bte = bs * t_all * e_all;
@@ -404,9 +448,9 @@ pub fn backward(inp: &ScanInputs, up: Upstream) -> ScanGrads {
             gc: vec![ZERO; if full { tn } else { 0 }],
         };
         let blk_range = ch * per_chunk..((ch + 1) * per_chunk).min(nb);
-        dispatch!(|| {
-            for blk in blk_range {
-                backward_block(inp, up, bi, blk, &mut s, o);
+        dispatch!(FMA => {
+            for blk in blk_range.clone() {
+                backward_block::<FMA>(inp, up, bi, blk, &mut s, o);
             }
         });
         // Lane sums of this chunk's gb/gc into its partial slot.
@@ -426,7 +470,10 @@ pub fn backward(inp: &ScanInputs, up: Upstream) -> ScanGrads {
         for bi in 0..bs {
             for ch in 0..chunks {
                 let src = &part[(bi * chunks + ch) * tn..][..tn];
-                out[bi * tn..][..tn].iter_mut().zip(src).for_each(|(o, s)| *o += s);
+                out[bi * tn..][..tn]
+                    .iter_mut()
+                    .zip(src)
+                    .for_each(|(o, s)| *o += s);
             }
         }
         out
@@ -443,7 +490,15 @@ pub fn backward(inp: &ScanInputs, up: Upstream) -> ScanGrads {
         gdelta,
         ga: reduce_batch(&ga_part, e_all * n),
         gb: reduce_chunks(&gb_part),
-        gc: if full { reduce_chunks(&gc_part) } else { Vec::new() },
-        gd: if full { reduce_batch(&gd_part, e_all) } else { Vec::new() },
+        gc: if full {
+            reduce_chunks(&gc_part)
+        } else {
+            Vec::new()
+        },
+        gd: if full {
+            reduce_batch(&gd_part, e_all)
+        } else {
+            Vec::new()
+        },
     }
 }

@@ -42,7 +42,14 @@ pub fn selective_scan(
     c: Tensor<3>,
     d: Tensor<1>,
 ) -> Tensor<3> {
-    if !fusable(&[u.dtype(), delta.dtype(), a.dtype(), b.dtype(), c.dtype(), d.dtype()]) {
+    if !fusable(&[
+        u.dtype(),
+        delta.dtype(),
+        a.dtype(),
+        b.dtype(),
+        c.dtype(),
+        d.dtype(),
+    ]) {
         return naive::selective_scan(u, delta, a, b, c, d);
     }
     Tensor::from_dispatch(Dispatch::fused_selective_scan(

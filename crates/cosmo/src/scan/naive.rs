@@ -7,7 +7,12 @@
 use burn::prelude::*;
 
 /// Per-step decay `exp(delta * a)` and input `delta * u * b`, both [batch, T, E, N].
-fn discretize(u: Tensor<3>, delta: Tensor<3>, a: Tensor<2>, b: Tensor<3>) -> (Tensor<4>, Tensor<4>) {
+fn discretize(
+    u: Tensor<3>,
+    delta: Tensor<3>,
+    a: Tensor<2>,
+    b: Tensor<3>,
+) -> (Tensor<4>, Tensor<4>) {
     let [e, n] = a.dims();
     let decay = (delta.clone().unsqueeze_dim::<4>(3) * a.reshape([1, 1, e, n])).exp();
     let input = (delta * u).unsqueeze_dim::<4>(3) * b.unsqueeze_dim::<4>(2);

@@ -133,3 +133,39 @@ impl Progress {
         }
     }
 }
+
+/// Curves of a run's JSONL log: (name, points) per line.
+pub struct Curves {
+    /// Training loss per step, per phase.
+    pub losses: Vec<(String, Vec<(f64, f64)>)>,
+    /// Validation SR and SPL per split, by fine-tuning step.
+    pub validation: Vec<(String, Vec<(f64, f64)>)>,
+}
+
+pub fn curves(records: &[Value]) -> Curves {
+    let mut losses: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    let mut validation: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    fn push(list: &mut Vec<(String, Vec<(f64, f64)>)>, name: String, p: (f64, f64)) {
+        match list.iter_mut().find(|(n, _)| *n == name) {
+            Some((_, v)) => v.push(p),
+            None => list.push((name, vec![p])),
+        }
+    }
+    for r in records {
+        let phase = r.get("phase").and_then(Value::as_str).unwrap_or("?");
+        let step = r.get("step").and_then(Value::as_f64).unwrap_or(0.0);
+        if let Some(l) = r.get("loss").and_then(Value::as_f64) {
+            push(&mut losses, format!("{phase} loss"), (step, l));
+        }
+        if r.get("eval").is_some() {
+            for (split, m) in r.as_object().into_iter().flatten() {
+                for metric in ["sr", "spl"] {
+                    if let Some(v) = m.get(metric).and_then(Value::as_f64) {
+                        push(&mut validation, format!("{split} {}", metric.to_uppercase()), (step, v));
+                    }
+                }
+            }
+        }
+    }
+    Curves { losses, validation }
+}

@@ -5,6 +5,7 @@
 pub mod adapter;
 pub mod checkpoint;
 pub mod data;
+pub mod demo;
 pub mod evaluate;
 pub mod log;
 pub mod pretrain;

@@ -22,7 +22,8 @@ pub enum Task {
 pub struct GtItem {
     pub scan: String,
     pub path: Vec<String>,
-    /// REVERIE target object id (as a string, as ids are compared textually).
+    /// REVERIE target object id (as a string, as ids are compared textually);
+    /// `None` on test splits.
     pub obj_id: Option<String>,
 }
 
@@ -82,10 +83,9 @@ impl GroundTruth {
             if it.path.is_empty() {
                 return Err(Error::invalid(file, format!("{base} field path"), "expected at least one viewpoint"));
             }
+            // Test splits carry no target; scoring such an item is an error then.
             let obj_id = match task {
-                Task::Reverie => Some(it.obj_id.as_ref().and_then(id_text).ok_or_else(|| {
-                    Error::invalid(file, format!("{base} field objId"), "expected the target object id")
-                })?),
+                Task::Reverie => it.obj_id.as_ref().and_then(id_text),
                 Task::R2r => None,
             };
             let n_instr = it.instructions.as_ref().or(it.instr_encodings.as_ref()).map(Vec::len).ok_or_else(|| {

@@ -143,7 +143,7 @@ fn score_one(
             ItemScores::R2r(r2r_item(g, &traj, &reference))
         }
         Task::Reverie => {
-            let obj = item.obj_id.as_deref().expect("REVERIE items carry objId");
+            let obj = item.obj_id.as_deref().ok_or("ground truth has no target objId (a test split?)")?;
             let goals = obj2vps.expect("checked above").goals(&item.scan, obj).ok_or_else(|| format!("object {obj} of scan {} has no goal viewpoints in the BBox annotations", item.scan))?;
             let goals: Vec<usize> = goals.iter().filter_map(|v| g.index_of(v)).collect();
             let hit = p.pred_obj_id.as_deref() == Some(obj);

@@ -93,7 +93,9 @@ impl House {
     }
     /// Viewpoints in line of sight of `vp`: its room and its graph neighbours.
     pub fn visible(&self, vp: usize, other: usize) -> bool {
-        vp != other && (self.viewpoints[vp].room == self.viewpoints[other].room || self.adj[vp].contains(&other))
+        vp != other
+            && (self.viewpoints[vp].room == self.viewpoints[other].room
+                || self.adj[vp].contains(&other))
     }
     /// Viewpoint of the object's room closest to it (where an R2R path that
     /// stops "next to" it ends).
@@ -103,7 +105,8 @@ impl House {
             .vps
             .iter()
             .min_by(|&&a, &&b| {
-                hdist(self.viewpoints[a].pos, o.pos).total_cmp(&hdist(self.viewpoints[b].pos, o.pos))
+                hdist(self.viewpoints[a].pos, o.pos)
+                    .total_cmp(&hdist(self.viewpoints[b].pos, o.pos))
             })
             .expect("rooms have viewpoints")
     }
@@ -122,9 +125,20 @@ struct Builder<'r> {
 
 /// Generates one house from its own random stream.
 pub fn generate_house(rng: &mut StdRng, scan: String) -> House {
-    let house = House { scan, rooms: vec![], viewpoints: vec![], adj: vec![], doors: vec![], objects: vec![] };
+    let house = House {
+        scan,
+        rooms: vec![],
+        viewpoints: vec![],
+        adj: vec![],
+        doors: vec![],
+        objects: vec![],
+    };
     let next_obj = 1 + below(rng, 50) as u32;
-    let mut b = Builder { rng, house, next_obj };
+    let mut b = Builder {
+        rng,
+        house,
+        next_obj,
+    };
     let floors = if chance(b.rng, 0.4) { 2 } else { 1 };
     let mut hall_first = Vec::new();
     let mut hall_width = 0.0;
@@ -152,9 +166,20 @@ pub fn generate_house(rng: &mut StdRng, scan: String) -> House {
 fn floor_kinds(rng: &mut StdRng, floors: u8, f: u8) -> Vec<RoomKind> {
     use RoomKind::*;
     let (mut must, fill): (Vec<RoomKind>, &[RoomKind]) = match (floors, f) {
-        (1, _) => (vec![LivingRoom, Kitchen, Bedroom, Bathroom], &[Bedroom, Bathroom, DiningRoom, Office, Laundry, Entryway, Bedroom]),
-        (_, 0) => (vec![LivingRoom, Kitchen], &[DiningRoom, Office, Bathroom, Laundry, Entryway]),
-        _ => (vec![Bedroom, Bathroom], &[Bedroom, Bedroom, Bathroom, Office, Laundry]),
+        (1, _) => (
+            vec![LivingRoom, Kitchen, Bedroom, Bathroom],
+            &[
+                Bedroom, Bathroom, DiningRoom, Office, Laundry, Entryway, Bedroom,
+            ],
+        ),
+        (_, 0) => (
+            vec![LivingRoom, Kitchen],
+            &[DiningRoom, Office, Bathroom, Laundry, Entryway],
+        ),
+        _ => (
+            vec![Bedroom, Bathroom],
+            &[Bedroom, Bedroom, Bathroom, Office, Laundry],
+        ),
     };
     let extra = 1 + below(rng, if floors == 1 { 4 } else { 4 });
     for _ in 0..extra {
@@ -166,14 +191,26 @@ fn floor_kinds(rng: &mut StdRng, floors: u8, f: u8) -> Vec<RoomKind> {
 
 impl Builder<'_> {
     fn add_room(&mut self, kind: RoomKind, floor: u8, min: [f64; 2], max: [f64; 2]) -> usize {
-        self.house.rooms.push(Room { kind, floor, min, max, vps: vec![] });
+        self.house.rooms.push(Room {
+            kind,
+            floor,
+            min,
+            max,
+            vps: vec![],
+        });
         self.house.rooms.len() - 1
     }
 
     fn add_vp(&mut self, room: usize, floor: u8, x: f64, y: f64, z_floor: f64) -> usize {
         let height = uniform(self.rng, 1.45, 1.6);
         let id = hex_id(self.rng, 32);
-        self.house.viewpoints.push(Viewpoint { id, room, floor, pos: [x, y, z_floor + height], height });
+        self.house.viewpoints.push(Viewpoint {
+            id,
+            room,
+            floor,
+            pos: [x, y, z_floor + height],
+            height,
+        });
         self.house.adj.push(vec![]);
         let v = self.house.viewpoints.len() - 1;
         self.house.rooms[room].vps.push(v);
@@ -191,7 +228,10 @@ impl Builder<'_> {
         let n_north = kinds.len().div_ceil(2);
         let mut sides: [Vec<(RoomKind, f64, f64)>; 2] = [vec![], vec![]];
         for (i, &k) in kinds.iter().enumerate() {
-            let big = matches!(k, RoomKind::LivingRoom | RoomKind::DiningRoom | RoomKind::Kitchen);
+            let big = matches!(
+                k,
+                RoomKind::LivingRoom | RoomKind::DiningRoom | RoomKind::Kitchen
+            );
             let (w, d) = if big {
                 (uniform(self.rng, 4.4, 7.0), uniform(self.rng, 4.2, 6.4))
             } else {
@@ -199,7 +239,10 @@ impl Builder<'_> {
             };
             sides[usize::from(i >= n_north)].push((k, w, d));
         }
-        let len = sides.iter().map(|s| s.iter().map(|r| r.1).sum::<f64>()).fold(0.0, f64::max);
+        let len = sides
+            .iter()
+            .map(|s| s.iter().map(|r| r.1).sum::<f64>())
+            .fold(0.0, f64::max);
         let hall = self.add_room(RoomKind::Hallway, f, [0.0, 0.0], [len, hall_w]);
         let nh = ((len / STEP).round() as usize).max(2);
         let hall_vps: Vec<usize> = (0..nh)
@@ -216,7 +259,11 @@ impl Builder<'_> {
             let mut x0 = 0.0;
             let mut prev: Option<(usize, Vec<Vec<usize>>)> = None;
             for &(kind, w, d) in side {
-                let (y0, y1) = if s == 0 { (hall_w, hall_w + d) } else { (-d, 0.0) };
+                let (y0, y1) = if s == 0 {
+                    (hall_w, hall_w + d)
+                } else {
+                    (-d, 0.0)
+                };
                 let r = self.add_room(kind, f, [x0, y0], [x0 + w, y1]);
                 let grid = self.grid(r, f, z);
                 // Door to the hallway from the row facing it.
@@ -227,7 +274,9 @@ impl Builder<'_> {
                 let hv = *hall_vps
                     .iter()
                     .min_by(|&&a, &&b| {
-                        (self.house.viewpoints[a].pos[0] - rx).abs().total_cmp(&(self.house.viewpoints[b].pos[0] - rx).abs())
+                        (self.house.viewpoints[a].pos[0] - rx)
+                            .abs()
+                            .total_cmp(&(self.house.viewpoints[b].pos[0] - rx).abs())
                     })
                     .expect("hallway has viewpoints");
                 let wall_y = if s == 0 { y0 } else { y1 };
@@ -249,7 +298,9 @@ impl Builder<'_> {
                         let b = *grid[0]
                             .iter()
                             .min_by(|&&p, &&q| {
-                                (self.house.viewpoints[p].pos[1] - ay).abs().total_cmp(&(self.house.viewpoints[q].pos[1] - ay).abs())
+                                (self.house.viewpoints[p].pos[1] - ay)
+                                    .abs()
+                                    .total_cmp(&(self.house.viewpoints[q].pos[1] - ay).abs())
                             })
                             .expect("rows");
                         let by = self.house.viewpoints[b].pos[1];
@@ -304,9 +355,17 @@ impl Builder<'_> {
         // Wide openings: viewpoints on either side near the door also see
         // each other, as in real scans where doorways join several nodes.
         let near = |h: &House, r: usize, f: u8, p: [f64; 3]| -> Vec<usize> {
-            h.rooms[r].vps.iter().copied().filter(|&v| h.viewpoints[v].floor == f && hdist(h.viewpoints[v].pos, p) < 2.6).collect()
+            h.rooms[r]
+                .vps
+                .iter()
+                .copied()
+                .filter(|&v| h.viewpoints[v].floor == f && hdist(h.viewpoints[v].pos, p) < 2.6)
+                .collect()
         };
-        let (fa, fb) = (self.house.viewpoints[a].floor, self.house.viewpoints[b].floor);
+        let (fa, fb) = (
+            self.house.viewpoints[a].floor,
+            self.house.viewpoints[b].floor,
+        );
         for x in near(&self.house, ra, fa, pos) {
             for y in near(&self.house, rb, fb, pos) {
                 let d = dist(self.house.viewpoints[x].pos, self.house.viewpoints[y].pos);
@@ -315,7 +374,11 @@ impl Builder<'_> {
                 }
             }
         }
-        self.house.doors.push(Door { rooms: [ra, rb], vps: [a, b], pos });
+        self.house.doors.push(Door {
+            rooms: [ra, rb],
+            vps: [a, b],
+            pos,
+        });
     }
 
     /// A staircase west of both hallways: bottom, landing, top.
@@ -327,8 +390,18 @@ impl Builder<'_> {
         let top = self.add_vp(r, 1, -0.8, y, STOREY);
         self.edge(bottom, landing);
         self.edge(landing, top);
-        let h0 = self.house.rooms.iter().position(|r| r.kind == RoomKind::Hallway && r.floor == 0).expect("hall 0");
-        let h1 = self.house.rooms.iter().position(|r| r.kind == RoomKind::Hallway && r.floor == 1).expect("hall 1");
+        let h0 = self
+            .house
+            .rooms
+            .iter()
+            .position(|r| r.kind == RoomKind::Hallway && r.floor == 0)
+            .expect("hall 0");
+        let h1 = self
+            .house
+            .rooms
+            .iter()
+            .position(|r| r.kind == RoomKind::Hallway && r.floor == 1)
+            .expect("hall 1");
         self.door(r, h0, bottom, hall_first[0], [0.0, y, 1.0]);
         self.door(r, h1, top, hall_first[1], [0.0, y, STOREY + 1.0]);
     }
@@ -347,17 +420,34 @@ impl Builder<'_> {
         let z_floor = room.floor as f64 * STOREY;
         for k in 0..n {
             // Mostly distinct categories; sometimes a look-alike duplicate.
-            let category = if k < pool.len() && !chance(self.rng, 0.15) { pool[k] } else { *pick(self.rng, &cats) };
+            let category = if k < pool.len() && !chance(self.rng, 0.15) {
+                pool[k]
+            } else {
+                *pick(self.rng, &cats)
+            };
             let cat = &CATEGORIES[category];
-            let size = if chance(self.rng, 0.2) { Some(0) } else if chance(self.rng, 0.25) { Some(1) } else { None };
+            let size = if chance(self.rng, 0.2) {
+                Some(0)
+            } else if chance(self.rng, 0.25) {
+                Some(1)
+            } else {
+                None
+            };
             let scale: f64 = match size {
                 Some(0) => 0.7,
                 Some(_) => 1.4,
                 None => 1.0,
             };
-            let material =
-                if !cat.materials.is_empty() && chance(self.rng, 0.8) { Some(*pick(self.rng, cat.materials)) } else { None };
-            let attrs = Attributes { colour: below(self.rng, COLOURS.len()), material, size };
+            let material = if !cat.materials.is_empty() && chance(self.rng, 0.8) {
+                Some(*pick(self.rng, cat.materials))
+            } else {
+                None
+            };
+            let attrs = Attributes {
+                colour: below(self.rng, COLOURS.len()),
+                material,
+                size,
+            };
             let (x, y) = self.wall_spot(&room);
             let id = self.next_obj;
             self.next_obj += 1 + below(self.rng, 3) as u32;
@@ -374,7 +464,12 @@ impl Builder<'_> {
 
     fn wall_spot(&mut self, room: &Room) -> (f64, f64) {
         let inset = 0.35;
-        let (x0, y0, x1, y1) = (room.min[0] + inset, room.min[1] + inset, room.max[0] - inset, room.max[1] - inset);
+        let (x0, y0, x1, y1) = (
+            room.min[0] + inset,
+            room.min[1] + inset,
+            room.max[0] - inset,
+            room.max[1] - inset,
+        );
         match below(self.rng, 4) {
             0 => (uniform(self.rng, x0, x1), y0),
             1 => (uniform(self.rng, x0, x1), y1),

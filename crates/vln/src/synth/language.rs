@@ -21,7 +21,12 @@ use super::rng::{below, chance, pick};
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Mention {
     Room(RoomKind),
-    Object { category: usize, colour: Option<usize>, material: Option<usize>, size: Option<usize> },
+    Object {
+        category: usize,
+        colour: Option<usize>,
+        material: Option<usize>,
+        size: Option<usize>,
+    },
 }
 
 fn words(text: &str) -> Vec<String> {
@@ -44,7 +49,10 @@ pub fn mentions(text: &str) -> Vec<Mention> {
         for &k in &ROOM_KINDS {
             for name in k.names() {
                 let parts: Vec<&str> = name.split(' ').collect();
-                if ws.len() >= i + parts.len() && parts.iter().zip(&ws[i..]).all(|(p, w)| p == w) && parts.len() == 2 {
+                if ws.len() >= i + parts.len()
+                    && parts.iter().zip(&ws[i..]).all(|(p, w)| p == w)
+                    && parts.len() == 2
+                {
                     out.push(Mention::Room(k));
                     i += 2;
                     (colour, material, size) = (None, None, None);
@@ -53,11 +61,19 @@ pub fn mentions(text: &str) -> Vec<Mention> {
             }
         }
         let w = ws[i].as_str();
-        if let Some(k) = ROOM_KINDS.iter().find(|k| k.names().iter().any(|n| *n == w)) {
+        if let Some(k) = ROOM_KINDS
+            .iter()
+            .find(|k| k.names().iter().any(|n| *n == w))
+        {
             out.push(Mention::Room(*k));
             (colour, material, size) = (None, None, None);
         } else if let Some(c) = CATEGORIES.iter().position(|c| c.name == w) {
-            out.push(Mention::Object { category: c, colour, material, size });
+            out.push(Mention::Object {
+                category: c,
+                colour,
+                material,
+                size,
+            });
             (colour, material, size) = (None, None, None);
         } else if let Some(c) = COLOURS.iter().position(|&c| c == w) {
             colour = Some(c);
@@ -75,7 +91,15 @@ pub fn mentions(text: &str) -> Vec<Mention> {
 
 /// Objects of the house that fit an object mention (and room kind, if any).
 pub fn matching(house: &House, m: &Mention, room: Option<RoomKind>) -> Vec<usize> {
-    let Mention::Object { category, colour, material, size } = m else { return vec![] };
+    let Mention::Object {
+        category,
+        colour,
+        material,
+        size,
+    } = m
+    else {
+        return vec![];
+    };
     (0..house.objects.len())
         .filter(|&i| {
             let o = &house.objects[i];
@@ -92,7 +116,9 @@ pub fn matching(house: &House, m: &Mention, room: Option<RoomKind>) -> Vec<usize
 /// narrowed by a room named right after it ("... the red lamp in the office").
 pub fn r2r_target(house: &House, text: &str) -> Vec<usize> {
     let ms = mentions(text);
-    let Some(last) = ms.iter().rposition(|m| matches!(m, Mention::Object { .. })) else { return vec![] };
+    let Some(last) = ms.iter().rposition(|m| matches!(m, Mention::Object { .. })) else {
+        return vec![];
+    };
     let room = match ms.get(last + 1) {
         Some(Mention::Room(k)) => Some(*k),
         _ => None,
@@ -124,7 +150,13 @@ pub fn resolve_reverie(house: &House, text: &str) -> Option<usize> {
 }
 
 /// "the large red wooden sofa" with the chosen attributes.
-pub fn describe(a: &Attributes, category: usize, use_size: bool, use_colour: bool, use_material: bool) -> String {
+pub fn describe(
+    a: &Attributes,
+    category: usize,
+    use_size: bool,
+    use_colour: bool,
+    use_material: bool,
+) -> String {
     let mut s = String::new();
     if use_size {
         if let Some(z) = a.size {
@@ -204,13 +236,68 @@ pub fn turn_of(rel: f64) -> Turn {
 
 fn turn_words(rng: &mut StdRng, t: Turn, first: bool) -> &'static str {
     match t {
-        Turn::Straight if first => word(rng, &["walk forward", "go straight", "head straight ahead", "move forward", "walk straight"]),
-        Turn::Straight => word(rng, &["continue straight", "keep going straight", "go straight ahead", "carry on forward", "walk straight"]),
-        Turn::SlightLeft => word(rng, &["bear left", "veer left", "go slightly left", "turn slightly left"]),
-        Turn::SlightRight => word(rng, &["bear right", "veer right", "go slightly right", "turn slightly right"]),
-        Turn::Left => word(rng, &["turn left", "make a left", "take a left", "go left", "hang a left"]),
-        Turn::Right => word(rng, &["turn right", "make a right", "take a right", "go right", "hang a right"]),
-        Turn::Around => word(rng, &["turn around", "turn back around", "turn all the way around"]),
+        Turn::Straight if first => word(
+            rng,
+            &[
+                "walk forward",
+                "go straight",
+                "head straight ahead",
+                "move forward",
+                "walk straight",
+            ],
+        ),
+        Turn::Straight => word(
+            rng,
+            &[
+                "continue straight",
+                "keep going straight",
+                "go straight ahead",
+                "carry on forward",
+                "walk straight",
+            ],
+        ),
+        Turn::SlightLeft => word(
+            rng,
+            &[
+                "bear left",
+                "veer left",
+                "go slightly left",
+                "turn slightly left",
+            ],
+        ),
+        Turn::SlightRight => word(
+            rng,
+            &[
+                "bear right",
+                "veer right",
+                "go slightly right",
+                "turn slightly right",
+            ],
+        ),
+        Turn::Left => word(
+            rng,
+            &[
+                "turn left",
+                "make a left",
+                "take a left",
+                "go left",
+                "hang a left",
+            ],
+        ),
+        Turn::Right => word(
+            rng,
+            &[
+                "turn right",
+                "make a right",
+                "take a right",
+                "go right",
+                "hang a right",
+            ],
+        ),
+        Turn::Around => word(
+            rng,
+            &["turn around", "turn back around", "turn all the way around"],
+        ),
     }
 }
 
@@ -240,7 +327,9 @@ fn clauses(house: &House, path: &[usize], heading: f64) -> Vec<Clause> {
         };
         let room_change = a.room != b.room;
         match out.last_mut() {
-            Some(c) if turn == Turn::Straight && !room_change && (climb == 0 || climb == c.climb) => {
+            Some(c)
+                if turn == Turn::Straight && !room_change && (climb == 0 || climb == c.climb) =>
+            {
                 c.moves.push(k);
                 c.to_room = b.room;
             }
@@ -249,7 +338,13 @@ fn clauses(house: &House, path: &[usize], heading: f64) -> Vec<Clause> {
                 c.moves.push(k);
                 c.to_room = b.room;
             }
-            _ => out.push(Clause { turn, moves: vec![k], from_room: a.room, to_room: b.room, climb }),
+            _ => out.push(Clause {
+                turn,
+                moves: vec![k],
+                from_room: a.room,
+                to_room: b.room,
+                climb,
+            }),
         }
     }
     out
@@ -257,7 +352,13 @@ fn clauses(house: &House, path: &[usize], heading: f64) -> Vec<Clause> {
 
 /// A landmark near the clause's end that is not the stop object: an object of
 /// the clause's destination room visible (by the BBox rule) from a node of it.
-fn landmark(house: &House, path: &[usize], c: &Clause, avoid: usize, rng: &mut StdRng) -> Option<usize> {
+fn landmark(
+    house: &House,
+    path: &[usize],
+    c: &Clause,
+    avoid: usize,
+    rng: &mut StdRng,
+) -> Option<usize> {
     let mut cands: Vec<usize> = Vec::new();
     for &k in &c.moves {
         for s in seen_objects(house, path[k + 1]) {
@@ -305,12 +406,27 @@ fn join(parts: &[String], rng: &mut StdRng) -> String {
     out + "."
 }
 
-fn stop_phrase(house: &House, goal_obj: usize, rng: &mut StdRng, with_room: bool, attrs: (bool, bool, bool)) -> String {
+fn stop_phrase(
+    house: &House,
+    goal_obj: usize,
+    rng: &mut StdRng,
+    with_room: bool,
+    attrs: (bool, bool, bool),
+) -> String {
     let o = &house.objects[goal_obj];
     let d = describe(&o.attrs, o.category, attrs.0, attrs.1, attrs.2);
     let verb = *pick(
         rng,
-        &["stop next to the", "stop by the", "wait near the", "stop in front of the", "stand beside the", "halt by the", "stop when you reach the", "wait next to the"],
+        &[
+            "stop next to the",
+            "stop by the",
+            "wait near the",
+            "stop in front of the",
+            "stand beside the",
+            "halt by the",
+            "stop when you reach the",
+            "wait next to the",
+        ],
     );
     let mut s = format!("{verb} {d}");
     if with_room {
@@ -318,7 +434,15 @@ fn stop_phrase(house: &House, goal_obj: usize, rng: &mut StdRng, with_room: bool
         s += room_name(rng, house.rooms[o.room].kind);
     }
     if chance(rng, 0.2) {
-        s += word(rng, &[" and wait there", " and stay there", ", that is your goal", " and you are done"]);
+        s += word(
+            rng,
+            &[
+                " and wait there",
+                " and stay there",
+                ", that is your goal",
+                " and you are done",
+            ],
+        );
     }
     s
 }
@@ -351,7 +475,9 @@ fn unique_stops(house: &House, goal_obj: usize) -> Vec<((bool, bool, bool), bool
 /// describable in the house.
 pub fn stop_objects(house: &House, vp: usize) -> Vec<usize> {
     (0..house.objects.len())
-        .filter(|&o| house.objects[o].room == house.viewpoints[vp].room && house.nearest_vp(o) == vp)
+        .filter(|&o| {
+            house.objects[o].room == house.viewpoints[vp].room && house.nearest_vp(o) == vp
+        })
         .filter(|&o| seen_objects(house, vp).iter().any(|s| s.obj == o))
         .filter(|&o| !unique_stops(house, o).is_empty())
         .collect()
@@ -365,7 +491,13 @@ pub fn word_count(s: &str) -> usize {
 /// An R2R instruction for `path` (viewpoint indices) starting at `heading`,
 /// stopping next to `goal_obj`. Style varies: detailed step by step, rooms
 /// only, or goal only. The result always resolves to the path's end.
-pub fn r2r_instruction(house: &House, path: &[usize], heading: f64, goal_obj: usize, rng: &mut StdRng) -> Option<String> {
+pub fn r2r_instruction(
+    house: &House,
+    path: &[usize],
+    heading: f64,
+    goal_obj: usize,
+    rng: &mut StdRng,
+) -> Option<String> {
     let stops = unique_stops(house, goal_obj);
     let cl = clauses(house, path, heading);
     let goal = *path.last()?;
@@ -373,11 +505,24 @@ pub fn r2r_instruction(house: &House, path: &[usize], heading: f64, goal_obj: us
         let (attrs, with_room) = *pick(rng, &stops[..stops.len().min(3)]);
         let style = *pick(rng, &[0, 0, 0, 1, 1, 2]);
         let mut parts: Vec<String> = Vec::new();
-        let opener = if chance(rng, 0.1) { word(rng, &["from where you are, ", "starting here, ", "okay, "]) } else { "" };
+        let opener = if chance(rng, 0.1) {
+            word(rng, &["from where you are, ", "starting here, ", "okay, "])
+        } else {
+            ""
+        };
         match style {
             2 => {
                 let k = house.rooms[house.objects[goal_obj].room].kind;
-                let go = word(rng, &["go to the", "head to the", "walk to the", "find the", "make your way to the"]);
+                let go = word(
+                    rng,
+                    &[
+                        "go to the",
+                        "head to the",
+                        "walk to the",
+                        "find the",
+                        "make your way to the",
+                    ],
+                );
                 parts.push(format!("{go} {}", room_name(rng, k)));
             }
             _ => {
@@ -386,18 +531,43 @@ pub fn r2r_instruction(house: &House, path: &[usize], heading: f64, goal_obj: us
                     if style == 1 && i > 0 && !changes {
                         continue;
                     }
-                    let turn = if style == 1 && i > 0 { None } else { Some(turn_words(rng, c.turn, i == 0)) };
+                    let turn = if style == 1 && i > 0 {
+                        None
+                    } else {
+                        Some(turn_words(rng, c.turn, i == 0))
+                    };
                     let from = house.rooms[c.from_room].kind;
                     let to = house.rooms[c.to_room].kind;
                     let mut s = String::new();
                     let motion = if c.climb > 0 {
-                        word(rng, &["go up the stairs", "climb the stairs", "walk up the staircase", "take the stairs up"]).to_string()
+                        word(
+                            rng,
+                            &[
+                                "go up the stairs",
+                                "climb the stairs",
+                                "walk up the staircase",
+                                "take the stairs up",
+                            ],
+                        )
+                        .to_string()
                     } else if c.climb < 0 {
-                        word(rng, &["go down the stairs", "walk down the staircase", "take the stairs down", "head downstairs"]).to_string()
+                        word(
+                            rng,
+                            &[
+                                "go down the stairs",
+                                "walk down the staircase",
+                                "take the stairs down",
+                                "head downstairs",
+                            ],
+                        )
+                        .to_string()
                     } else if from != to || c.from_room != c.to_room {
                         let tn = room_name(rng, to);
                         match *pick(rng, &[0, 1, 2, 3, 4]) {
-                            _ if to == RoomKind::Stairs => format!("{} {tn}", word(rng, &["go to the", "head for the", "walk over to the"])),
+                            _ if to == RoomKind::Stairs => format!(
+                                "{} {tn}",
+                                word(rng, &["go to the", "head for the", "walk over to the"])
+                            ),
                             0 => format!("walk into the {tn}"),
                             1 => format!("exit the {} and enter the {tn}", room_name(rng, from)),
                             2 => format!("go through the door into the {tn}"),
@@ -419,7 +589,10 @@ pub fn r2r_instruction(house: &House, path: &[usize], heading: f64, goal_obj: us
                     }
                     if style == 0 && chance(rng, 0.55) {
                         if let Some(l) = landmark(house, path, c, goal_obj, rng) {
-                            let how = word(rng, &["past the", "passing the", "by the", "going past the"]);
+                            let how = word(
+                                rng,
+                                &["past the", "passing the", "by the", "going past the"],
+                            );
                             s += &format!(" {how} {}", short_desc(house, l, rng));
                         }
                     }
@@ -471,16 +644,45 @@ pub fn reverie_instruction(house: &House, obj: usize, rng: &mut StdRng) -> Optio
         let rn = room_name(rng, room.kind);
         let floor = if two_floors && chance(rng, 0.6) {
             if room.floor == 0 {
-                word(rng, &[" on the first floor", " downstairs", " on the ground floor", " on level 1"]).to_string()
+                word(
+                    rng,
+                    &[
+                        " on the first floor",
+                        " downstairs",
+                        " on the ground floor",
+                        " on level 1",
+                    ],
+                )
+                .to_string()
             } else {
-                word(rng, &[" on the second floor", " upstairs", " on level 2", " on the upper floor"]).to_string()
+                word(
+                    rng,
+                    &[
+                        " on the second floor",
+                        " upstairs",
+                        " on level 2",
+                        " on the upper floor",
+                    ],
+                )
+                .to_string()
             }
         } else {
             String::new()
         };
         let verb = *pick(
             rng,
-            &["bring me the", "clean the", "touch the", "pick up the", "check the", "wipe down the", "look at the", "find the", "move the", "dust the"],
+            &[
+                "bring me the",
+                "clean the",
+                "touch the",
+                "pick up the",
+                "check the",
+                "wipe down the",
+                "look at the",
+                "find the",
+                "move the",
+                "dust the",
+            ],
         );
         // A reference object in the same room, mentioned after the target.
         let rel = house
@@ -497,7 +699,14 @@ pub fn reverie_instruction(house: &House, obj: usize, rng: &mut StdRng) -> Optio
                 } else if hdist(r.pos, o.pos) < 1.5 {
                     word(rng, &["next to the", "beside the", "near the"])
                 } else {
-                    word(rng, &["across from the", "in the same room as the", "not far from the"])
+                    word(
+                        rng,
+                        &[
+                            "across from the",
+                            "in the same room as the",
+                            "not far from the",
+                        ],
+                    )
                 };
                 format!(" {how} {rd}")
             })
@@ -508,9 +717,23 @@ pub fn reverie_instruction(house: &House, obj: usize, rng: &mut StdRng) -> Optio
             2 => format!("In the {rn}{floor}, {verb} {d}{rel}"),
             3 => format!(
                 "{} the {rn}{floor}, {verb} {d}{rel}, please",
-                word(rng, &["Walk into", "Head over to", "Enter", "Please go into"])
+                word(
+                    rng,
+                    &["Walk into", "Head over to", "Enter", "Please go into"]
+                )
             ),
-            _ => format!("There is a {d} in the {rn}{floor}{rel}; {}", word(rng, &["bring it to me", "clean it", "please touch it", "go and check it"])),
+            _ => format!(
+                "There is a {d} in the {rn}{floor}{rel}; {}",
+                word(
+                    rng,
+                    &[
+                        "bring it to me",
+                        "clean it",
+                        "please touch it",
+                        "go and check it"
+                    ]
+                )
+            ),
         };
         let n = word_count(&text);
         if (4..=60).contains(&n) && resolve_reverie(house, &text) == Some(obj) {

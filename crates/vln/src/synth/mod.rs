@@ -132,7 +132,11 @@ const REVERIE_STREAM: u64 = 12;
 /// Which split each house belongs to: the last houses are held out.
 pub fn house_splits(cfg: &SynthConfig) -> Vec<Split> {
     let n = cfg.houses;
-    let held = if n >= 3 { ((n as f64 * cfg.unseen_fraction).round() as usize).max(1) } else { 0 };
+    let held = if n >= 3 {
+        ((n as f64 * cfg.unseen_fraction).round() as usize).max(1)
+    } else {
+        0
+    };
     (0..n)
         .map(|i| {
             if i + 2 * held < n {
@@ -159,7 +163,10 @@ pub fn generate(cfg: &SynthConfig) -> SynthWorld {
             let items = |stream: u64, reverie: bool| {
                 let mut r = rng::stream(cfg.seed, stream, i as u64);
                 let plan: Vec<(Split, usize)> = match splits[i] {
-                    Split::Train => vec![(Split::Train, cfg.train_paths), (Split::ValSeen, cfg.val_seen_paths)],
+                    Split::Train => vec![
+                        (Split::Train, cfg.train_paths),
+                        (Split::ValSeen, cfg.val_seen_paths),
+                    ],
                     s => vec![(s, cfg.unseen_paths)],
                 };
                 let mut out = Vec::new();

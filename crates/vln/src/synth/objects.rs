@@ -57,7 +57,9 @@ impl RoomKind {
     }
 }
 
-pub const COLOURS: [&str; 8] = ["red", "blue", "green", "white", "black", "brown", "yellow", "grey"];
+pub const COLOURS: [&str; 8] = [
+    "red", "blue", "green", "white", "black", "brown", "yellow", "grey",
+];
 pub const MATERIALS: [&str; 6] = ["wooden", "metal", "glass", "leather", "marble", "plastic"];
 /// Size words: index 0 small, 1 large (medium objects carry no size word).
 pub const SIZES: [&str; 2] = ["small", "large"];
@@ -78,36 +80,216 @@ pub struct Category {
 use RoomKind::*;
 
 pub const CATEGORIES: [Category; 30] = [
-    Category { name: "bed", rooms: &[Bedroom], size: [2.0, 0.6], z: 0.3, materials: &[0, 1] },
-    Category { name: "nightstand", rooms: &[Bedroom], size: [0.5, 0.6], z: 0.3, materials: &[0, 4] },
-    Category { name: "wardrobe", rooms: &[Bedroom, Entryway], size: [1.2, 2.0], z: 1.0, materials: &[0, 1] },
-    Category { name: "dresser", rooms: &[Bedroom], size: [1.2, 0.9], z: 0.45, materials: &[0, 4] },
-    Category { name: "lamp", rooms: &[Bedroom, LivingRoom, Office], size: [0.4, 0.6], z: 1.0, materials: &[1, 2] },
-    Category { name: "mirror", rooms: &[Bathroom, Bedroom, Entryway, Hallway], size: [0.8, 1.0], z: 1.5, materials: &[2] },
-    Category { name: "bathtub", rooms: &[Bathroom], size: [1.7, 0.6], z: 0.3, materials: &[4, 5] },
-    Category { name: "toilet", rooms: &[Bathroom], size: [0.5, 0.8], z: 0.4, materials: &[4, 5] },
-    Category { name: "sink", rooms: &[Bathroom, Kitchen, Laundry], size: [0.7, 0.3], z: 0.9, materials: &[1, 4] },
-    Category { name: "towel", rooms: &[Bathroom], size: [0.5, 0.8], z: 1.2, materials: &[] },
-    Category { name: "shower", rooms: &[Bathroom], size: [1.0, 2.0], z: 1.0, materials: &[2, 4] },
-    Category { name: "fridge", rooms: &[Kitchen], size: [0.8, 1.8], z: 0.9, materials: &[1, 5] },
-    Category { name: "stove", rooms: &[Kitchen], size: [0.7, 0.9], z: 0.45, materials: &[1] },
-    Category { name: "microwave", rooms: &[Kitchen], size: [0.5, 0.3], z: 1.1, materials: &[1, 5] },
-    Category { name: "cabinet", rooms: &[Kitchen, DiningRoom, Laundry, Hallway], size: [1.0, 1.0], z: 0.5, materials: &[0, 1, 2] },
-    Category { name: "table", rooms: &[Kitchen, DiningRoom, LivingRoom], size: [1.6, 0.75], z: 0.4, materials: &[0, 2, 4] },
-    Category { name: "chair", rooms: &[DiningRoom, Office, Kitchen, Bedroom], size: [0.5, 0.9], z: 0.45, materials: &[0, 1, 3, 5] },
-    Category { name: "sofa", rooms: &[LivingRoom, Office], size: [2.0, 0.8], z: 0.4, materials: &[3] },
-    Category { name: "armchair", rooms: &[LivingRoom, Bedroom], size: [0.9, 0.9], z: 0.45, materials: &[3] },
-    Category { name: "television", rooms: &[LivingRoom, Bedroom], size: [1.2, 0.7], z: 1.2, materials: &[] },
-    Category { name: "fireplace", rooms: &[LivingRoom, DiningRoom], size: [1.5, 1.2], z: 0.6, materials: &[4] },
-    Category { name: "plant", rooms: &[LivingRoom, Hallway, Entryway, Office, DiningRoom, Stairs], size: [0.6, 1.2], z: 0.6, materials: &[] },
-    Category { name: "painting", rooms: &[LivingRoom, Hallway, DiningRoom, Bedroom, Stairs, Entryway], size: [1.0, 0.8], z: 1.6, materials: &[] },
-    Category { name: "rug", rooms: &[LivingRoom, Bedroom, Hallway, Entryway], size: [2.0, 0.3], z: 0.05, materials: &[] },
-    Category { name: "desk", rooms: &[Office, Bedroom], size: [1.4, 0.75], z: 0.4, materials: &[0, 2, 1] },
-    Category { name: "bookshelf", rooms: &[Office, LivingRoom], size: [1.0, 2.0], z: 1.0, materials: &[0, 1] },
-    Category { name: "computer", rooms: &[Office], size: [0.5, 0.4], z: 1.0, materials: &[5] },
-    Category { name: "washer", rooms: &[Laundry], size: [0.6, 0.9], z: 0.45, materials: &[1, 5] },
-    Category { name: "basket", rooms: &[Laundry, Bathroom], size: [0.5, 0.5], z: 0.25, materials: &[5] },
-    Category { name: "bench", rooms: &[Entryway, Hallway, Stairs], size: [1.2, 0.5], z: 0.25, materials: &[0, 1] },
+    Category {
+        name: "bed",
+        rooms: &[Bedroom],
+        size: [2.0, 0.6],
+        z: 0.3,
+        materials: &[0, 1],
+    },
+    Category {
+        name: "nightstand",
+        rooms: &[Bedroom],
+        size: [0.5, 0.6],
+        z: 0.3,
+        materials: &[0, 4],
+    },
+    Category {
+        name: "wardrobe",
+        rooms: &[Bedroom, Entryway],
+        size: [1.2, 2.0],
+        z: 1.0,
+        materials: &[0, 1],
+    },
+    Category {
+        name: "dresser",
+        rooms: &[Bedroom],
+        size: [1.2, 0.9],
+        z: 0.45,
+        materials: &[0, 4],
+    },
+    Category {
+        name: "lamp",
+        rooms: &[Bedroom, LivingRoom, Office],
+        size: [0.4, 0.6],
+        z: 1.0,
+        materials: &[1, 2],
+    },
+    Category {
+        name: "mirror",
+        rooms: &[Bathroom, Bedroom, Entryway, Hallway],
+        size: [0.8, 1.0],
+        z: 1.5,
+        materials: &[2],
+    },
+    Category {
+        name: "bathtub",
+        rooms: &[Bathroom],
+        size: [1.7, 0.6],
+        z: 0.3,
+        materials: &[4, 5],
+    },
+    Category {
+        name: "toilet",
+        rooms: &[Bathroom],
+        size: [0.5, 0.8],
+        z: 0.4,
+        materials: &[4, 5],
+    },
+    Category {
+        name: "sink",
+        rooms: &[Bathroom, Kitchen, Laundry],
+        size: [0.7, 0.3],
+        z: 0.9,
+        materials: &[1, 4],
+    },
+    Category {
+        name: "towel",
+        rooms: &[Bathroom],
+        size: [0.5, 0.8],
+        z: 1.2,
+        materials: &[],
+    },
+    Category {
+        name: "shower",
+        rooms: &[Bathroom],
+        size: [1.0, 2.0],
+        z: 1.0,
+        materials: &[2, 4],
+    },
+    Category {
+        name: "fridge",
+        rooms: &[Kitchen],
+        size: [0.8, 1.8],
+        z: 0.9,
+        materials: &[1, 5],
+    },
+    Category {
+        name: "stove",
+        rooms: &[Kitchen],
+        size: [0.7, 0.9],
+        z: 0.45,
+        materials: &[1],
+    },
+    Category {
+        name: "microwave",
+        rooms: &[Kitchen],
+        size: [0.5, 0.3],
+        z: 1.1,
+        materials: &[1, 5],
+    },
+    Category {
+        name: "cabinet",
+        rooms: &[Kitchen, DiningRoom, Laundry, Hallway],
+        size: [1.0, 1.0],
+        z: 0.5,
+        materials: &[0, 1, 2],
+    },
+    Category {
+        name: "table",
+        rooms: &[Kitchen, DiningRoom, LivingRoom],
+        size: [1.6, 0.75],
+        z: 0.4,
+        materials: &[0, 2, 4],
+    },
+    Category {
+        name: "chair",
+        rooms: &[DiningRoom, Office, Kitchen, Bedroom],
+        size: [0.5, 0.9],
+        z: 0.45,
+        materials: &[0, 1, 3, 5],
+    },
+    Category {
+        name: "sofa",
+        rooms: &[LivingRoom, Office],
+        size: [2.0, 0.8],
+        z: 0.4,
+        materials: &[3],
+    },
+    Category {
+        name: "armchair",
+        rooms: &[LivingRoom, Bedroom],
+        size: [0.9, 0.9],
+        z: 0.45,
+        materials: &[3],
+    },
+    Category {
+        name: "television",
+        rooms: &[LivingRoom, Bedroom],
+        size: [1.2, 0.7],
+        z: 1.2,
+        materials: &[],
+    },
+    Category {
+        name: "fireplace",
+        rooms: &[LivingRoom, DiningRoom],
+        size: [1.5, 1.2],
+        z: 0.6,
+        materials: &[4],
+    },
+    Category {
+        name: "plant",
+        rooms: &[LivingRoom, Hallway, Entryway, Office, DiningRoom, Stairs],
+        size: [0.6, 1.2],
+        z: 0.6,
+        materials: &[],
+    },
+    Category {
+        name: "painting",
+        rooms: &[LivingRoom, Hallway, DiningRoom, Bedroom, Stairs, Entryway],
+        size: [1.0, 0.8],
+        z: 1.6,
+        materials: &[],
+    },
+    Category {
+        name: "rug",
+        rooms: &[LivingRoom, Bedroom, Hallway, Entryway],
+        size: [2.0, 0.3],
+        z: 0.05,
+        materials: &[],
+    },
+    Category {
+        name: "desk",
+        rooms: &[Office, Bedroom],
+        size: [1.4, 0.75],
+        z: 0.4,
+        materials: &[0, 2, 1],
+    },
+    Category {
+        name: "bookshelf",
+        rooms: &[Office, LivingRoom],
+        size: [1.0, 2.0],
+        z: 1.0,
+        materials: &[0, 1],
+    },
+    Category {
+        name: "computer",
+        rooms: &[Office],
+        size: [0.5, 0.4],
+        z: 1.0,
+        materials: &[5],
+    },
+    Category {
+        name: "washer",
+        rooms: &[Laundry],
+        size: [0.6, 0.9],
+        z: 0.45,
+        materials: &[1, 5],
+    },
+    Category {
+        name: "basket",
+        rooms: &[Laundry, Bathroom],
+        size: [0.5, 0.5],
+        z: 0.25,
+        materials: &[5],
+    },
+    Category {
+        name: "bench",
+        rooms: &[Entryway, Hallway, Stairs],
+        size: [1.2, 0.5],
+        z: 0.25,
+        materials: &[0, 1],
+    },
 ];
 
 /// An object's attributes: colour always, material and size when it has one.
@@ -134,7 +316,8 @@ pub enum Concept {
 }
 
 /// Number of distinct concepts (size of the embedding table).
-pub const N_CONCEPTS: usize = ROOM_KINDS.len() + CATEGORIES.len() + COLOURS.len() + MATERIALS.len() + SIZES.len() + 3;
+pub const N_CONCEPTS: usize =
+    ROOM_KINDS.len() + CATEGORIES.len() + COLOURS.len() + MATERIALS.len() + SIZES.len() + 3;
 
 impl Concept {
     pub fn index(self) -> usize {
@@ -163,7 +346,9 @@ pub fn category_index(name: &str) -> Option<usize> {
 
 /// Categories that can appear in a room of this kind.
 pub fn categories_for(kind: RoomKind) -> Vec<usize> {
-    (0..CATEGORIES.len()).filter(|&i| CATEGORIES[i].rooms.contains(&kind)).collect()
+    (0..CATEGORIES.len())
+        .filter(|&i| CATEGORIES[i].rooms.contains(&kind))
+        .collect()
 }
 
 #[cfg(test)]

@@ -21,7 +21,10 @@ pub fn dijkstra(house: &House, src: usize) -> (Vec<f64>, Vec<usize>) {
     let mut done = vec![false; n];
     dist[src] = 0.0;
     for _ in 0..n {
-        let Some(u) = (0..n).filter(|&i| !done[i] && dist[i].is_finite()).min_by(|&a, &b| dist[a].total_cmp(&dist[b])) else {
+        let Some(u) = (0..n)
+            .filter(|&i| !done[i] && dist[i].is_finite())
+            .min_by(|&a, &b| dist[a].total_cmp(&dist[b]))
+        else {
             break;
         };
         done[u] = true;
@@ -67,8 +70,10 @@ fn heading(rng: &mut StdRng) -> f64 {
 /// R2R episodes: start anywhere, end next to a uniquely describable object,
 /// crossing at least one doorway.
 pub fn r2r_episodes(house: &House, n: usize, n_instr: usize, rng: &mut StdRng) -> Vec<Episode> {
-    let goals: Vec<(usize, Vec<usize>)> =
-        (0..house.n()).map(|v| (v, stop_objects(house, v))).filter(|(_, o)| !o.is_empty()).collect();
+    let goals: Vec<(usize, Vec<usize>)> = (0..house.n())
+        .map(|v| (v, stop_objects(house, v)))
+        .filter(|(_, o)| !o.is_empty())
+        .collect();
     let mut out = Vec::new();
     let mut tries = 0;
     while out.len() < n && tries < n * 40 && !goals.is_empty() {
@@ -91,12 +96,20 @@ pub fn r2r_episodes(house: &House, n: usize, n_instr: usize, rng: &mut StdRng) -
         let obj = *pick(rng, objs);
         let path = walk_back(&prev, start, *goal);
         let h = heading(rng);
-        let instructions: Vec<String> = (0..n_instr).filter_map(|_| r2r_instruction(house, &path, h, obj, rng)).collect();
+        let instructions: Vec<String> = (0..n_instr)
+            .filter_map(|_| r2r_instruction(house, &path, h, obj, rng))
+            .collect();
         if instructions.len() < n_instr {
             continue;
         }
         let distance = (path_len(house, &path) * 100.0).round() / 100.0;
-        out.push(Episode { path, heading: h, distance, instructions, target: None });
+        out.push(Episode {
+            path,
+            heading: h,
+            distance,
+            instructions,
+            target: None,
+        });
     }
     out
 }
@@ -119,7 +132,8 @@ pub fn reverie_episodes(house: &House, n: usize, n_instr: usize, rng: &mut StdRn
             .copied()
             .filter(|&g| {
                 let p = walk_back(&prev, start, g);
-                (MIN_EDGES..=MAX_EDGES).contains(&(p.len() - 1)) && (MIN_LEN..=MAX_LEN).contains(&dist[g])
+                (MIN_EDGES..=MAX_EDGES).contains(&(p.len() - 1))
+                    && (MIN_LEN..=MAX_LEN).contains(&dist[g])
             })
             .collect();
         if ends.is_empty() {
@@ -127,13 +141,21 @@ pub fn reverie_episodes(house: &House, n: usize, n_instr: usize, rng: &mut StdRn
         }
         let end = *pick(rng, &ends);
         let h = heading(rng);
-        let instructions: Vec<String> = (0..n_instr).filter_map(|_| reverie_instruction(house, obj, rng)).collect();
+        let instructions: Vec<String> = (0..n_instr)
+            .filter_map(|_| reverie_instruction(house, obj, rng))
+            .collect();
         if instructions.len() < n_instr {
             continue;
         }
         let path = walk_back(&prev, start, end);
         let distance = (path_len(house, &path) * 100.0).round() / 100.0;
-        out.push(Episode { path, heading: h, distance, instructions, target: Some(obj) });
+        out.push(Episode {
+            path,
+            heading: h,
+            distance,
+            instructions,
+            target: Some(obj),
+        });
     }
     out
 }

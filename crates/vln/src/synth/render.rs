@@ -38,7 +38,10 @@ const EMBED_SEED: u64 = 0x5EED_C05E;
 const NOISE: f32 = 0.45;
 
 pub fn view_angles(ix: usize) -> (f64, f64) {
-    (((ix % 12) as f64 * 30.0).to_radians(), ((ix / 12) as f64 - 1.0) * 30f64.to_radians())
+    (
+        ((ix % 12) as f64 * 30.0).to_radians(),
+        ((ix / 12) as f64 - 1.0) * 30f64.to_radians(),
+    )
 }
 
 /// Wraps an angle to (-pi, pi].
@@ -70,7 +73,11 @@ impl Embeddings {
             let norm = row.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-6);
             row.iter_mut().for_each(|x| *x /= norm);
         }
-        Embeddings { feature_dim, logit_dim, table }
+        Embeddings {
+            feature_dim,
+            logit_dim,
+            table,
+        }
     }
     pub fn row_dim(&self) -> usize {
         self.feature_dim + self.logit_dim
@@ -104,7 +111,8 @@ pub fn project(cam: [f64; 3], ix: usize, p: [f64; 3], size: [f64; 2]) -> Option<
     let x1 = (IMG_W / 2.0 + f * clampa(rh + aw).tan()).clamp(0.0, IMG_W);
     let y0 = (IMG_H / 2.0 - f * clampa(re + ah).tan()).clamp(0.0, IMG_H);
     let y1 = (IMG_H / 2.0 - f * clampa(re - ah).tan()).clamp(0.0, IMG_H);
-    (x1 - x0 >= 2.0 && y1 - y0 >= 2.0).then(|| [x0.round(), y0.round(), (x1 - x0).round(), (y1 - y0).round()])
+    (x1 - x0 >= 2.0 && y1 - y0 >= 2.0)
+        .then(|| [x0.round(), y0.round(), (x1 - x0).round(), (y1 - y0).round()])
 }
 
 fn coverage(b: &[f64; 4]) -> f32 {
@@ -130,7 +138,9 @@ pub fn seen_objects(house: &House, vp: usize) -> Vec<SeenObject> {
         .enumerate()
         .filter(|(_, o)| o.room == v.room && hdist(o.pos, v.pos) <= BBOX_RADIUS)
         .filter_map(|(i, o)| {
-            let views: Vec<_> = (0..VIEWS).filter_map(|ix| project(v.pos, ix, o.pos, o.size).map(|b| (ix, b))).collect();
+            let views: Vec<_> = (0..VIEWS)
+                .filter_map(|ix| project(v.pos, ix, o.pos, o.size).map(|b| (ix, b)))
+                .collect();
             (!views.is_empty()).then(|| (hdist(o.pos, v.pos), SeenObject { obj: i, views }))
         })
         .collect();
@@ -158,7 +168,8 @@ pub fn object_embedding(emb: &Embeddings, house: &House, obj: usize, out: &mut [
 fn add_noise(rng: &mut impl Rng, out: &mut [f32], scale: f32) {
     // Uniform with unit variance, scaled so the vector's norm is ~scale.
     let s = scale * 3f32.sqrt() / (out.len().max(1) as f32).sqrt();
-    out.iter_mut().for_each(|x| *x += s * (rng.random::<f32>() * 2.0 - 1.0));
+    out.iter_mut()
+        .for_each(|x| *x += s * (rng.random::<f32>() * 2.0 - 1.0));
 }
 
 fn add_logit(emb: &Embeddings, logits: &mut [f32], c: Concept, w: f32) {
@@ -183,7 +194,9 @@ pub fn view_features(emb: &Embeddings, house: &House, vp: usize, seed: u64) -> V
     let mut shared = vec![0f32; fd];
     add_noise(&mut rng, &mut shared, NOISE * 0.6);
 
-    let objects: Vec<usize> = (0..house.objects.len()).filter(|&i| house.objects[i].room == v.room).collect();
+    let objects: Vec<usize> = (0..house.objects.len())
+        .filter(|&i| house.objects[i].room == v.room)
+        .collect();
     let doors: Vec<(usize, usize)> = house
         .doors
         .iter()
@@ -264,7 +277,11 @@ pub fn object_features(emb: &Embeddings, house: &House, vp: usize, seed: u64) ->
     let mut out = ObjectRows::default();
     for seen in seen_objects(house, vp).into_iter().take(MAX_OBJECTS) {
         let o = &house.objects[seen.obj];
-        let best = seen.views.iter().max_by(|a, b| (a.1[2] * a.1[3]).total_cmp(&(b.1[2] * b.1[3]))).expect("non-empty");
+        let best = seen
+            .views
+            .iter()
+            .max_by(|a, b| (a.1[2] * a.1[3]).total_cmp(&(b.1[2] * b.1[3])))
+            .expect("non-empty");
         let mut r = vec![0f32; row];
         let (f, logits) = r.split_at_mut(emb.feature_dim);
         object_embedding(emb, house, seen.obj, f, 1.0);
@@ -275,7 +292,10 @@ pub fn object_features(emb: &Embeddings, house: &House, vp: usize, seed: u64) ->
         }
         out.feats.extend_from_slice(&r);
         let d = hdist(v.pos, o.pos).max(0.2);
-        out.directions.push([heading_to(v.pos, o.pos).rem_euclid(std::f64::consts::TAU) as f32, (o.pos[2] - v.pos[2]).atan2(d) as f32]);
+        out.directions.push([
+            heading_to(v.pos, o.pos).rem_euclid(std::f64::consts::TAU) as f32,
+            (o.pos[2] - v.pos[2]).atan2(d) as f32,
+        ]);
         out.sizes.push([best.1[2] as f32, best.1[3] as f32]);
         out.bboxes.push(best.1.map(|x| x as f32));
         out.obj_ids.push(o.id);

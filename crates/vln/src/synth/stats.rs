@@ -64,17 +64,26 @@ pub struct DataPaths {
 impl DataPaths {
     /// A folder in the project layout (`cosmo synth` output).
     pub fn folder(dir: &Path) -> Self {
-        DataPaths { connectivity: dir.join("connectivity"), r2r: dir.join("R2R"), reverie: dir.join("REVERIE") }
+        DataPaths {
+            connectivity: dir.join("connectivity"),
+            r2r: dir.join("R2R"),
+            reverie: dir.join("REVERIE"),
+        }
     }
     /// The layout of ../shared/data (connectivity under matterport/).
     pub fn shared(dir: &Path) -> Self {
-        DataPaths { connectivity: dir.join("matterport").join("connectivity"), ..Self::folder(dir) }
+        DataPaths {
+            connectivity: dir.join("matterport").join("connectivity"),
+            ..Self::folder(dir)
+        }
     }
 }
 
 fn read(path: &Path) -> Result<Option<Value>> {
     match std::fs::read_to_string(path) {
-        Ok(t) => serde_json::from_str(&t).map(Some).map_err(|e| Error::json(path, e)),
+        Ok(t) => serde_json::from_str(&t)
+            .map(Some)
+            .map_err(|e| Error::json(path, e)),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
         Err(e) => Err(Error::io(path, e)),
     }
@@ -83,21 +92,42 @@ fn read(path: &Path) -> Result<Option<Value>> {
 fn path_stats(conn: &Connectivity, files: &[PathBuf]) -> Result<PathStats> {
     let (mut edges, mut metres, mut words) = (vec![], vec![], vec![]);
     for f in files {
-        let Some(Value::Array(items)) = read(f)? else { continue };
+        let Some(Value::Array(items)) = read(f)? else {
+            continue;
+        };
         for (k, it) in items.iter().enumerate() {
-            let bad = |key: &str| Error::invalid(f, format!("[{k}].{key}"), "expected as in the R2R/REVERIE format");
+            let bad = |key: &str| {
+                Error::invalid(
+                    f,
+                    format!("[{k}].{key}"),
+                    "expected as in the R2R/REVERIE format",
+                )
+            };
             let scan = it["scan"].as_str().ok_or_else(|| bad("scan"))?;
-            let path: Vec<&str> = it["path"].as_array().ok_or_else(|| bad("path"))?.iter().filter_map(Value::as_str).collect();
+            let path: Vec<&str> = it["path"]
+                .as_array()
+                .ok_or_else(|| bad("path"))?
+                .iter()
+                .filter_map(Value::as_str)
+                .collect();
             let g = conn.scan(scan)?;
             let ix: Vec<usize> = path.iter().map(|v| g.require(v)).collect::<Result<_>>()?;
             edges.push((ix.len() - 1) as f64);
             metres.push(ix.windows(2).map(|w| g.distance(w[0], w[1])).sum());
-            for ins in it["instructions"].as_array().ok_or_else(|| bad("instructions"))? {
+            for ins in it["instructions"]
+                .as_array()
+                .ok_or_else(|| bad("instructions"))?
+            {
                 words.push(ins.as_str().unwrap_or("").split_whitespace().count() as f64);
             }
         }
     }
-    Ok(PathStats { paths: edges.len(), edges: Summary::of(&edges), metres: Summary::of(&metres), words: Summary::of(&words) })
+    Ok(PathStats {
+        paths: edges.len(),
+        edges: Summary::of(&edges),
+        metres: Summary::of(&metres),
+        words: Summary::of(&words),
+    })
 }
 
 /// Statistics over all scans and the train / val_seen / val_unseen splits
@@ -120,8 +150,14 @@ pub fn dataset_stats(p: &DataPaths) -> Result<Stats> {
         }
     }
     let splits = ["train", "val_seen", "val_unseen"];
-    let r2r: Vec<PathBuf> = splits.iter().map(|s| p.r2r.join(format!("R2R_{s}.json"))).collect();
-    let rev: Vec<PathBuf> = splits.iter().map(|s| p.reverie.join(format!("REVERIE_{s}.json"))).collect();
+    let r2r: Vec<PathBuf> = splits
+        .iter()
+        .map(|s| p.r2r.join(format!("R2R_{s}.json")))
+        .collect();
+    let rev: Vec<PathBuf> = splits
+        .iter()
+        .map(|s| p.reverie.join(format!("REVERIE_{s}.json")))
+        .collect();
     Ok(Stats {
         scans: scans.len(),
         viewpoints_per_scan: nodes as f64 / scans.len().max(1) as f64,
@@ -143,17 +179,50 @@ pub fn table(cols: &[(&str, &Stats)]) -> String {
     t.push('\n');
     let rows: Vec<(&str, Box<dyn Fn(&Stats) -> String>)> = vec![
         ("scans", Box::new(|s: &Stats| s.scans.to_string())),
-        ("viewpoints per scan", Box::new(|s: &Stats| format!("{:.1}", s.viewpoints_per_scan))),
-        ("average degree", Box::new(|s: &Stats| format!("{:.2}", s.degree))),
-        ("edge length (m)", Box::new(|s: &Stats| format!("{:.2}", s.edge_m))),
-        ("R2R paths (train+val)", Box::new(|s: &Stats| s.r2r.paths.to_string())),
-        ("R2R edges per path (mean, min-max)", Box::new(|s: &Stats| range(&s.r2r.edges, 2, 0))),
-        ("R2R path length (m)", Box::new(|s: &Stats| range(&s.r2r.metres, 2, 1))),
-        ("R2R words per instruction", Box::new(|s: &Stats| range(&s.r2r.words, 1, 0))),
-        ("REVERIE paths (train+val)", Box::new(|s: &Stats| s.reverie.paths.to_string())),
-        ("REVERIE edges per path", Box::new(|s: &Stats| range(&s.reverie.edges, 2, 0))),
-        ("REVERIE path length (m)", Box::new(|s: &Stats| range(&s.reverie.metres, 2, 1))),
-        ("REVERIE words per instruction", Box::new(|s: &Stats| range(&s.reverie.words, 1, 0))),
+        (
+            "viewpoints per scan",
+            Box::new(|s: &Stats| format!("{:.1}", s.viewpoints_per_scan)),
+        ),
+        (
+            "average degree",
+            Box::new(|s: &Stats| format!("{:.2}", s.degree)),
+        ),
+        (
+            "edge length (m)",
+            Box::new(|s: &Stats| format!("{:.2}", s.edge_m)),
+        ),
+        (
+            "R2R paths (train+val)",
+            Box::new(|s: &Stats| s.r2r.paths.to_string()),
+        ),
+        (
+            "R2R edges per path (mean, min-max)",
+            Box::new(|s: &Stats| range(&s.r2r.edges, 2, 0)),
+        ),
+        (
+            "R2R path length (m)",
+            Box::new(|s: &Stats| range(&s.r2r.metres, 2, 1)),
+        ),
+        (
+            "R2R words per instruction",
+            Box::new(|s: &Stats| range(&s.r2r.words, 1, 0)),
+        ),
+        (
+            "REVERIE paths (train+val)",
+            Box::new(|s: &Stats| s.reverie.paths.to_string()),
+        ),
+        (
+            "REVERIE edges per path",
+            Box::new(|s: &Stats| range(&s.reverie.edges, 2, 0)),
+        ),
+        (
+            "REVERIE path length (m)",
+            Box::new(|s: &Stats| range(&s.reverie.metres, 2, 1)),
+        ),
+        (
+            "REVERIE words per instruction",
+            Box::new(|s: &Stats| range(&s.reverie.words, 1, 0)),
+        ),
     ];
     for (name, f) in rows {
         t += &format!("| {name} |");

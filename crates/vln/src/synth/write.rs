@@ -10,8 +10,8 @@ use serde_json::{json, Value};
 use super::render::{seen_objects, ObjectRows};
 use super::{Split, SynthConfig, SynthItem, SynthWorld, SPLITS};
 use crate::error::{Error, Result};
-use crate::tokenizer::InstrTokenizer;
 use crate::features::{self, feature_key, write_object_features, write_view_features};
+use crate::tokenizer::InstrTokenizer;
 
 /// What [`write_world`] wrote.
 #[derive(Clone, Debug, Default)]
@@ -26,7 +26,10 @@ pub struct WriteSummary {
 }
 
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
     std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| {
@@ -69,8 +72,14 @@ pub fn connectivity_json(world: &SynthWorld, h: usize) -> Value {
 
 fn ids(world: &SynthWorld, it: &SynthItem) -> Vec<String> {
     let house = &world.houses[it.house];
-    let path: &[usize] = if it.split == Split::Test { &it.path[..1] } else { &it.path };
-    path.iter().map(|&v| house.viewpoints[v].id.clone()).collect()
+    let path: &[usize] = if it.split == Split::Test {
+        &it.path[..1]
+    } else {
+        &it.path
+    };
+    path.iter()
+        .map(|&v| house.viewpoints[v].id.clone())
+        .collect()
 }
 
 pub fn r2r_json(world: &SynthWorld, split: Split) -> Value {
@@ -168,7 +177,9 @@ pub fn read_config(dir: &Path) -> Result<SynthConfig> {
     let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
     let v: Value = serde_json::from_str(&text).map_err(|e| Error::json(&path, e))?;
     let int = |k: &str| -> Result<u64> {
-        v.get(k).and_then(Value::as_u64).ok_or_else(|| Error::invalid(&path, k, "expected a non-negative integer"))
+        v.get(k)
+            .and_then(Value::as_u64)
+            .ok_or_else(|| Error::invalid(&path, k, "expected a non-negative integer"))
     };
     Ok(SynthConfig {
         seed: int("seed")?,
@@ -188,10 +199,19 @@ pub fn read_config(dir: &Path) -> Result<SynthConfig> {
 
 /// Adds `instr_encodings` to every item of an annotation array.
 fn encode(items: &mut Value, tok: Option<&InstrTokenizer>, at: &Path) -> Result<()> {
-    let (Some(tok), Some(list)) = (tok, items.as_array_mut()) else { return Ok(()) };
+    let (Some(tok), Some(list)) = (tok, items.as_array_mut()) else {
+        return Ok(());
+    };
     list.par_iter_mut().try_for_each(|it| {
-        let texts: Vec<&str> = it["instructions"].as_array().into_iter().flatten().filter_map(Value::as_str).collect();
-        let enc = tok.encode_batch(&texts).map_err(|e| Error::invalid(at, "instr_encodings", e.to_string()))?;
+        let texts: Vec<&str> = it["instructions"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(Value::as_str)
+            .collect();
+        let enc = tok
+            .encode_batch(&texts)
+            .map_err(|e| Error::invalid(at, "instr_encodings", e.to_string()))?;
         it["instr_encodings"] = json!(enc);
         Ok(())
     })
@@ -217,8 +237,15 @@ fn readme(world: &SynthWorld, s: &WriteSummary) -> String {
         hs(Split::Test)
     );
     for (name, list) in [("R2R", &s.r2r), ("REVERIE", &s.reverie)] {
-        let parts: Vec<String> = list.iter().map(|(sp, n)| format!("{} {n}", sp.name())).collect();
-        t += &format!("- {name} paths: {} ({} instructions each)\n", parts.join(", "), c.instructions_per_path);
+        let parts: Vec<String> = list
+            .iter()
+            .map(|(sp, n)| format!("{} {n}", sp.name()))
+            .collect();
+        t += &format!(
+            "- {name} paths: {} ({} instructions each)\n",
+            parts.join(", "),
+            c.instructions_per_path
+        );
     }
     t += &format!(
         "- REVERIE/BBox: {} files; features/views.hdf5: {} datasets; features/objects.hdf5: {} datasets\n",
@@ -232,7 +259,11 @@ fn readme(world: &SynthWorld, s: &WriteSummary) -> String {
 ///
 /// With a tokenizer, every item also carries DUET's `instr_encodings`
 /// (`[CLS] wordpieces [SEP]` BERT ids), so loaders need no vocabulary.
-pub fn write_world(world: &SynthWorld, dir: &Path, tok: Option<&InstrTokenizer>) -> Result<WriteSummary> {
+pub fn write_world(
+    world: &SynthWorld,
+    dir: &Path,
+    tok: Option<&InstrTokenizer>,
+) -> Result<WriteSummary> {
     let (fd, ld) = (world.embeddings.feature_dim, world.embeddings.logit_dim);
     if fd != features::FEAT_DIM || !(ld == 0 || ld == features::LOGIT_DIM) {
         return Err(Error::invalid(
@@ -250,17 +281,30 @@ pub fn write_world(world: &SynthWorld, dir: &Path, tok: Option<&InstrTokenizer>)
     for d in [&conn, &dir.join("R2R"), &bbox_dir, &dir.join("features")] {
         mkdir(d)?;
     }
-    let mut s = WriteSummary { scans: world.houses.len(), ..Default::default() };
+    let mut s = WriteSummary {
+        scans: world.houses.len(),
+        ..Default::default()
+    };
     (0..world.houses.len()).into_par_iter().try_for_each(|h| {
         let house = &world.houses[h];
-        write_json(&conn.join(format!("{}_connectivity.json", house.scan)), &connectivity_json(world, h))?;
+        write_json(
+            &conn.join(format!("{}_connectivity.json", house.scan)),
+            &connectivity_json(world, h),
+        )?;
         (0..house.n()).try_for_each(|v| {
-            write_json(&bbox_dir.join(format!("{}_{}.json", house.scan, house.viewpoints[v].id)), &bbox_json(world, h, v))
+            write_json(
+                &bbox_dir.join(format!("{}_{}.json", house.scan, house.viewpoints[v].id)),
+                &bbox_json(world, h, v),
+            )
         })
     })?;
     s.viewpoints = world.houses.iter().map(|h| h.n()).sum();
     s.bbox_files = s.viewpoints;
-    let scans: String = world.houses.iter().map(|h| format!("{}\n", h.scan)).collect();
+    let scans: String = world
+        .houses
+        .iter()
+        .map(|h| format!("{}\n", h.scan))
+        .collect();
     atomic_write(&conn.join("scans.txt"), scans.as_bytes())?;
     for sp in SPLITS {
         let mut r = r2r_json(world, sp);
@@ -270,15 +314,29 @@ pub fn write_world(world: &SynthWorld, dir: &Path, tok: Option<&InstrTokenizer>)
         let mut r = reverie_json(world, sp);
         encode(&mut r, tok, &dir.join("REVERIE"))?;
         s.reverie.push((sp, r.as_array().map_or(0, Vec::len)));
-        write_json(&dir.join("REVERIE").join(format!("REVERIE_{}.json", sp.name())), &r)?;
+        write_json(
+            &dir.join("REVERIE")
+                .join(format!("REVERIE_{}.json", sp.name())),
+            &r,
+        )?;
     }
-    let keys: Vec<(usize, usize)> =
-        world.houses.iter().enumerate().flat_map(|(h, house)| (0..house.n()).map(move |v| (h, v))).collect();
+    let keys: Vec<(usize, usize)> = world
+        .houses
+        .iter()
+        .enumerate()
+        .flat_map(|(h, house)| (0..house.n()).map(move |v| (h, v)))
+        .collect();
     let views: Vec<(String, Vec<f32>)> = keys
         .par_iter()
-        .map(|&(h, v)| (feature_key(&world.houses[h].scan, &world.houses[h].viewpoints[v].id), world.view_features(h, v)))
+        .map(|&(h, v)| {
+            (
+                feature_key(&world.houses[h].scan, &world.houses[h].viewpoints[v].id),
+                world.view_features(h, v),
+            )
+        })
         .collect();
-    s.view_datasets = write_view_features(&dir.join("features").join("views.hdf5"), fd + ld, views)?;
+    s.view_datasets =
+        write_view_features(&dir.join("features").join("views.hdf5"), fd + ld, views)?;
     let objs: Vec<(String, features::ObjectFeatures)> = keys
         .par_iter()
         .map(|&(h, v)| {
@@ -287,7 +345,10 @@ pub fn write_world(world: &SynthWorld, dir: &Path, tok: Option<&InstrTokenizer>)
         })
         .collect();
     s.object_datasets = objs.iter().filter(|o| !o.1.is_empty()).count();
-    write_object_features(&dir.join("features").join("objects.hdf5"), objs.iter().map(|(k, o)| (k, o)))?;
+    write_object_features(
+        &dir.join("features").join("objects.hdf5"),
+        objs.iter().map(|(k, o)| (k, o)),
+    )?;
     write_json(&dir.join("synth.json"), &config_json(&world.config))?;
     atomic_write(&dir.join("README.md"), readme(world, &s).as_bytes())?;
     Ok(s)
@@ -295,7 +356,11 @@ pub fn write_world(world: &SynthWorld, dir: &Path, tok: Option<&InstrTokenizer>)
 
 /// The files [`write_world`] produces, relative to the folder.
 pub fn expected_files() -> Vec<PathBuf> {
-    let mut v = vec![PathBuf::from("connectivity/scans.txt"), "features/views.hdf5".into(), "features/objects.hdf5".into()];
+    let mut v = vec![
+        PathBuf::from("connectivity/scans.txt"),
+        "features/views.hdf5".into(),
+        "features/objects.hdf5".into(),
+    ];
     for sp in SPLITS {
         v.push(format!("R2R/R2R_{}.json", sp.name()).into());
         v.push(format!("REVERIE/REVERIE_{}.json", sp.name()).into());

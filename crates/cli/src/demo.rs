@@ -1,0 +1,46 @@
+//! `cosmo demo`: synthetic world -> pretrain -> DAgger fine-tune -> greedy
+//! evaluation on unseen houses, COSMO beside DUET and the baselines. The
+//! last stdout line is one JSON object for scripts.
+
+use std::path::PathBuf;
+
+use cosmo::train::demo::{run_demo, DemoOptions};
+
+use crate::curves::draw_run_curves;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Output folder (world, checkpoints, logs, pictures).
+    #[arg(long, default_value = "runs/demo")]
+    pub out: PathBuf,
+    /// A tiny world and a few steps (under a minute): a smoke test.
+    #[arg(long)]
+    pub quick: bool,
+    /// No progress output on stderr.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let rep = run_demo(&DemoOptions { out_dir: a.out.clone(), quick: a.quick, quiet: a.quiet })?;
+    let mut pictures = Vec::new();
+    for agent in [&rep.cosmo, &rep.duet] {
+        pictures.extend(draw_run_curves(&agent.outcome.log_path, &agent.row.name)?);
+    }
+    println!("{}", rep.table());
+    for (name, agent) in [("COSMO", &rep.cosmo), ("DUET", &rep.duet)] {
+        println!(
+            "{name}: {} parameters; fine-tuning {:.1} episodes/s ({:.0} s), evaluation {:.1} episodes/s",
+            agent.params,
+            agent.train_samples_per_s,
+            agent.outcome.finetune.seconds,
+            agent.eval_episodes_per_s
+        );
+    }
+    println!("world: {}", rep.world_dir.display());
+    for p in &pictures {
+        println!("picture: {}", p.display());
+    }
+    println!("{}", rep.json());
+    Ok(())
+}
