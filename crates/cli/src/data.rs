@@ -32,7 +32,11 @@ struct CheckArgs {
     #[arg(long)]
     data: PathBuf,
     /// Splits to check, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "train,val_seen,val_unseen,test")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "train,val_seen,val_unseen,test"
+    )]
     splits: Vec<String>,
     /// BERT vocab.txt or tokenizer.json to check raw instructions against.
     #[arg(long)]
@@ -61,7 +65,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let report = check_dataset(&a.data, &opts);
             print!("{}", report.render());
             if !report.is_ok() {
-                anyhow::bail!("{}: {} problem(s) would stop a run", a.data.display(), report.errors());
+                anyhow::bail!(
+                    "{}: {} problem(s) would stop a run",
+                    a.data.display(),
+                    report.errors()
+                );
             }
             Ok(())
         }

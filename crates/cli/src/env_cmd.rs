@@ -1,6 +1,7 @@
 //! `cosmo env ...`: inspect the navigation environment.
 
 use std::collections::BTreeMap;
+use std::io::Write;
 use std::path::PathBuf;
 
 use serde::Serialize;
@@ -52,18 +53,35 @@ fn candidates(a: CandidatesArgs) -> anyhow::Result<()> {
         let rows = graph
             .candidates(i)
             .iter()
-            .map(|c| Row { viewpoint: graph.id(c.viewpoint), view_index: c.view_index, heading: c.heading, elevation: c.elevation, distance: c.distance })
+            .map(|c| Row {
+                viewpoint: graph.id(c.viewpoint),
+                view_index: c.view_index,
+                heading: c.heading,
+                elevation: c.elevation,
+                distance: c.distance,
+            })
             .collect();
         out.insert(graph.id(i), rows);
     }
-    if a.json {
-        println!("{}", serde_json::to_string(&out)?);
+    let mut w = std::io::BufWriter::new(std::io::stdout().lock());
+    let res = if a.json {
+        serde_json::to_writer(&mut w, &out)
+            .map_err(std::io::Error::from)
+            .and_then(|_| writeln!(w))
     } else {
-        for (vp, rows) in &out {
-            for r in rows {
-                println!("{vp} -> {} view {:2} heading {:.4} elevation {:.4} distance {:.3}", r.viewpoint, r.view_index, r.heading, r.elevation, r.distance);
-            }
-        }
+        out.iter()
+            .flat_map(|(vp, rows)| rows.iter().map(move |r| (vp, r)))
+            .try_for_each(|(vp, r)| {
+                writeln!(
+                    w,
+                    "{vp} -> {} view {:2} heading {:.4} elevation {:.4} distance {:.3}",
+                    r.viewpoint, r.view_index, r.heading, r.elevation, r.distance
+                )
+            })
+    };
+    match res.and_then(|_| w.flush()) {
+        // A closed pipe (e.g. `| head`) is not an error.
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
     }
-    Ok(())
 }

@@ -53,7 +53,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let gt = GroundTruth::load(task, &args.annotations)?;
     let preds = read_predictions(&args.preds)?;
     let obj2vps = match (task, &args.bboxes) {
-        (Task::Reverie, None) => bail!("--task reverie needs --bboxes (BBox directory or BBoxes.json)"),
+        (Task::Reverie, None) => {
+            bail!("--task reverie needs --bboxes (BBox directory or BBoxes.json)")
+        }
         (Task::Reverie, Some(b)) => {
             let scans: HashSet<String> = gt.items.values().map(|g| g.scan.clone()).collect();
             Some(Obj2Vps::load(b, Some(&scans))?)
@@ -62,13 +64,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let report = score_predictions(&gt, &conn, obj2vps.as_ref(), &preds)?;
     if let Some(out) = &args.per_item {
-        report.write_per_item(out).with_context(|| format!("writing {}", out.display()))?;
+        report
+            .write_per_item(out)
+            .with_context(|| format!("writing {}", out.display()))?;
     }
     if let Some(out) = &args.export {
         write_official(out, &preds)?;
-    }
-    if report.unpredicted > 0 {
-        eprintln!("note: {} of {} ground-truth instr_ids have no prediction; means are over the {} scored items", report.unpredicted, gt.items.len(), report.items.len());
     }
     if !report.errors.is_empty() {
         for e in report.errors.iter().take(50) {
@@ -77,7 +78,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if report.errors.len() > 50 {
             eprintln!("... and {} more", report.errors.len() - 50);
         }
-        bail!("{} of {} predictions in {} could not be scored", report.errors.len(), preds.len(), args.preds.display());
+        bail!(
+            "{} of {} predictions in {} could not be scored",
+            report.errors.len(),
+            preds.len(),
+            args.preds.display()
+        );
+    }
+    if report.unpredicted > 0 {
+        eprintln!("note: {} of {} ground-truth instr_ids have no prediction; means are over the {} predicted items", report.unpredicted, gt.items.len(), report.items.len());
     }
     let means = report.means_json();
     if args.json {

@@ -36,15 +36,24 @@ fn sync(t: Tensor<2>) {
 }
 
 fn main() {
-    let cfg = NavModelConfig { dropout: 0.0, ..NavModelConfig::cosmo() };
+    let cfg = NavModelConfig {
+        dropout: 0.0,
+        ..NavModelConfig::cosmo()
+    };
     let device = Device::flex();
     let model = cfg.init(&device);
     let threads = rayon::current_num_threads();
-    println!("COSMO (D = {}), flex backend, {threads} threads, medians", cfg.hidden);
+    println!(
+        "COSMO (D = {}), flex backend, {threads} threads, medians",
+        cfg.hidden
+    );
     for b in [1usize, 8] {
         let text = TextBatch::concat(&rows(&probe_text(&cfg), b));
         let (p, m) = probe_step(&cfg);
-        let (pano, map) = (PanoBatch::concat(&rows(&p, b)), MapBatch::concat(&rows(&m, b)));
+        let (pano, map) = (
+            PanoBatch::concat(&rows(&p, b)),
+            MapBatch::concat(&rows(&m, b)),
+        );
         let enc = median_ms(10, || {
             let st = model.begin_episode(&text, &device).unwrap();
             let _ = st.text.sum().into_scalar::<f32>();
@@ -62,7 +71,15 @@ fn main() {
         let mut opt = AdamWConfig::new().init();
         let (text, steps) = toy_episode(&cfg, 40, 36, 0, 9);
         let text = TextBatch::concat(&rows(&text, b));
-        let steps: Vec<(PanoBatch, MapBatch)> = steps.iter().map(|(p, mp)| (PanoBatch::concat(&rows(p, b)), MapBatch::concat(&rows(mp, b)))).collect();
+        let steps: Vec<(PanoBatch, MapBatch)> = steps
+            .iter()
+            .map(|(p, mp)| {
+                (
+                    PanoBatch::concat(&rows(p, b)),
+                    MapBatch::concat(&rows(mp, b)),
+                )
+            })
+            .collect();
         let ms = median_ms(3, || {
             let loss = episode_loss(&m, &text, &steps, &ad);
             let g = GradientsParams::from_grads(loss.backward(), &m);
@@ -72,7 +89,12 @@ fn main() {
     }
 }
 
-fn seed_probe_history_row(st: &mut cosmo::model::EpisodeState, r: usize, d: usize, device: &Device) {
+fn seed_probe_history_row(
+    st: &mut cosmo::model::EpisodeState,
+    r: usize,
+    d: usize,
+    device: &Device,
+) {
     if r == 0 {
         seed_probe_history(st, d, device);
     } else {
@@ -82,13 +104,23 @@ fn seed_probe_history_row(st: &mut cosmo::model::EpisodeState, r: usize, d: usiz
     }
 }
 
-fn episode_loss(m: &NavModel, text: &TextBatch, steps: &[(PanoBatch, MapBatch)], device: &Device) -> Tensor<1> {
+fn episode_loss(
+    m: &NavModel,
+    text: &TextBatch,
+    steps: &[(PanoBatch, MapBatch)],
+    device: &Device,
+) -> Tensor<1> {
     let mut st = m.begin_episode(text, device).unwrap();
     let mut total = Tensor::<1>::zeros([1], device);
     for (k, (p, mp)) in steps.iter().enumerate() {
         let out = m.step(&mut st, p, mp).unwrap();
         let target = 2 + k;
-        total = total + activation::log_softmax(out.fused, 1).narrow(1, target, 1).mean().neg().reshape([1]);
+        total = total
+            + activation::log_softmax(out.fused, 1)
+                .narrow(1, target, 1)
+                .mean()
+                .neg()
+                .reshape([1]);
     }
     total
 }

@@ -41,7 +41,8 @@ fn inputs(bs: usize, t: usize, dev: &Device, track: bool) -> Inputs {
     }
 }
 
-/// Median wall time in ms of `f` (after one warm-up run).
+/// Median wall time in ms of `f` (after one warm-up run); `SCAN_BENCH_MIN=1`
+/// reports the minimum instead (steadier on a loaded machine).
 fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
     if repeats == 0 {
         return f64::NAN;
@@ -55,7 +56,11 @@ fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
         })
         .collect();
     ts.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    ts[repeats / 2]
+    if std::env::var_os("SCAN_BENCH_MIN").is_some() {
+        ts[0]
+    } else {
+        ts[repeats / 2]
+    }
 }
 
 /// `SCAN_BENCH_FUSED_ONLY=1` skips the naive runs (for profiling the kernels).

@@ -7,8 +7,8 @@ use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::blocks::attention::{
-    additive_mask, CrossAttentionLayer, CrossAttentionLayerConfig, CrossModalLayer, CrossModalLayerConfig,
-    TransformerLayer, TransformerLayerConfig,
+    additive_mask, CrossAttentionLayer, CrossAttentionLayerConfig, CrossModalLayer,
+    CrossModalLayerConfig, TransformerLayer, TransformerLayerConfig,
 };
 use crate::blocks::ssm::{Cs3, Cs3Text, MambaBlock, Rss, SsmConfig};
 
@@ -85,18 +85,29 @@ impl BranchConfig {
             .iter()
             .map(|s| match s {
                 Stage::SelfAttn => StageBlock::SelfAttn(
-                    TransformerLayerConfig::new(d, h, f).with_ln_eps(self.ln_eps).with_dropout(self.dropout).init(device),
+                    TransformerLayerConfig::new(d, h, f)
+                        .with_ln_eps(self.ln_eps)
+                        .with_dropout(self.dropout)
+                        .init(device),
                 ),
                 Stage::Cs3 => StageBlock::Cs3(self.ssm.init_cs3(device)),
                 Stage::Rss => StageBlock::Rss(self.ssm.init_rss(device)),
                 Stage::CrossModal => StageBlock::CrossModal(
-                    CrossModalLayerConfig::new(d, h, f).with_ln_eps(self.ln_eps).with_dropout(self.dropout).init(device),
+                    CrossModalLayerConfig::new(d, h, f)
+                        .with_ln_eps(self.ln_eps)
+                        .with_dropout(self.dropout)
+                        .init(device),
                 ),
                 Stage::Mamba => StageBlock::Mamba(self.ssm.init_mamba(false, device)),
                 Stage::BiMamba => StageBlock::Mamba(self.ssm.init_mamba(true, device)),
-                Stage::ConcatBiMamba => StageBlock::ConcatBiMamba(self.ssm.init_mamba(true, device)),
+                Stage::ConcatBiMamba => {
+                    StageBlock::ConcatBiMamba(self.ssm.init_mamba(true, device))
+                }
                 Stage::CrossAttn => StageBlock::CrossAttn(
-                    CrossAttentionLayerConfig::new(d, h).with_ln_eps(self.ln_eps).with_dropout(self.dropout).init(device),
+                    CrossAttentionLayerConfig::new(d, h)
+                        .with_ln_eps(self.ln_eps)
+                        .with_dropout(self.dropout)
+                        .init(device),
                 ),
             })
             .collect();
@@ -142,7 +153,13 @@ impl Branch {
     }
 
     /// x [B,S,D] with prefix mask [B,S]; bias [B,S,S] added to self-attention logits.
-    pub fn forward(&self, x: Tensor<3>, mask: &Tensor<2, Bool>, bias: Option<Tensor<3>>, text: &TextContext) -> Tensor<3> {
+    pub fn forward(
+        &self,
+        x: Tensor<3>,
+        mask: &Tensor<2, Bool>,
+        bias: Option<Tensor<3>>,
+        text: &TextContext,
+    ) -> Tensor<3> {
         let mask_add = additive_mask(mask);
         let mut cs3 = text.cs3.iter();
         let mut x = x;
@@ -150,11 +167,23 @@ impl Branch {
             let _scope = crate::cost::scope(stage_name(block));
             x = match block {
                 StageBlock::SelfAttn(l) => l.forward(x, mask_add.clone(), bias.clone()),
-                StageBlock::Cs3(c) => c.forward(x, cs3.next().expect("one Cs3Text per CS3 stage (Branch::encode_text)")),
+                StageBlock::Cs3(c) => c.forward(
+                    x,
+                    cs3.next()
+                        .expect("one Cs3Text per CS3 stage (Branch::encode_text)"),
+                ),
                 StageBlock::Rss(r) => r.forward(x, mask),
-                StageBlock::CrossModal(l) => l.forward(x, mask_add.clone(), bias.clone(), text.text.clone(), text.mask_add.clone()),
+                StageBlock::CrossModal(l) => l.forward(
+                    x,
+                    mask_add.clone(),
+                    bias.clone(),
+                    text.text.clone(),
+                    text.mask_add.clone(),
+                ),
                 StageBlock::Mamba(m) => m.forward(x, mask),
-                StageBlock::ConcatBiMamba(m) => m.forward_concat(x, mask, text.text.clone(), text.mask),
+                StageBlock::ConcatBiMamba(m) => {
+                    m.forward_concat(x, mask, text.text.clone(), text.mask)
+                }
                 StageBlock::CrossAttn(l) => l.forward(x, text.text.clone(), text.mask_add.clone()),
             };
         }

@@ -6,8 +6,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::branch::{BranchConfig, Stage};
 use crate::blocks::ssm::SsmConfig;
+use crate::branch::{BranchConfig, Stage};
 use crate::error::CosmoError;
 
 /// How a ghost node's vector is made from its observations.
@@ -70,7 +70,12 @@ impl NavModelConfig {
             node_pre_ln: true,
             node_final_ln: true,
             ghost: GhostMode::Encode,
-            global_stages: vec![Stage::SelfAttn, Stage::Cs3, Stage::SelfAttn, Stage::CrossModal],
+            global_stages: vec![
+                Stage::SelfAttn,
+                Stage::Cs3,
+                Stage::SelfAttn,
+                Stage::CrossModal,
+            ],
             local_stages: vec![Stage::Cs3, Stage::Rss, Stage::CrossModal],
             ssm_expand: 2,
             ssm_state: 16,
@@ -127,7 +132,11 @@ impl NavModelConfig {
 
     /// The same model with every `from` stage (both branches) replaced by `to`.
     pub fn replace_stage(mut self, from: Stage, to: Stage) -> Self {
-        for s in self.global_stages.iter_mut().chain(self.local_stages.iter_mut()) {
+        for s in self
+            .global_stages
+            .iter_mut()
+            .chain(self.local_stages.iter_mut())
+        {
             if *s == from {
                 *s = to;
             }
@@ -140,12 +149,19 @@ impl NavModelConfig {
     /// `[model]` table.
     pub fn from_toml_file(path: &Path) -> Result<Self, CosmoError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| CosmoError::Load { file: file.clone(), detail: e.to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|e| CosmoError::Load {
+            file: file.clone(),
+            detail: e.to_string(),
+        })?;
         Self::from_toml_str(&text, &file)
     }
 
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, CosmoError> {
-        let err = |key: &str, detail: String| CosmoError::Config { file: file.to_string(), key: key.to_string(), detail };
+        let err = |key: &str, detail: String| CosmoError::Config {
+            file: file.to_string(),
+            key: key.to_string(),
+            detail,
+        };
         let root: toml::Table = toml::from_str(text).map_err(|e| err("", e.to_string()))?;
         let mut table = match root.get("model") {
             Some(toml::Value::Table(t)) => t.clone(),
@@ -157,7 +173,12 @@ impl NavModelConfig {
             Some(toml::Value::String(s)) => s,
             Some(_) => return Err(err("preset", "expected a string".into())),
         };
-        let base = Self::preset(&preset).ok_or_else(|| err("preset", format!("unknown preset `{preset}` (expected cosmo, duet or tiny)")))?;
+        let base = Self::preset(&preset).ok_or_else(|| {
+            err(
+                "preset",
+                format!("unknown preset `{preset}` (expected cosmo, duet or tiny)"),
+            )
+        })?;
         let mut merged = toml::Table::try_from(&base).map_err(|e| err("", e.to_string()))?;
         for (k, v) in table {
             if !merged.contains_key(&k) {
@@ -165,7 +186,9 @@ impl NavModelConfig {
             }
             merged.insert(k, v);
         }
-        let cfg: Self = toml::Value::Table(merged).try_into().map_err(|e: toml::de::Error| err("", e.to_string()))?;
+        let cfg: Self = toml::Value::Table(merged)
+            .try_into()
+            .map_err(|e: toml::de::Error| err("", e.to_string()))?;
         cfg.check().map_err(|(k, d)| err(k, d))?;
         Ok(cfg)
     }
@@ -173,13 +196,22 @@ impl NavModelConfig {
     /// Structural checks: (key, what was expected).
     pub fn check(&self) -> Result<(), (&'static str, String)> {
         if self.hidden == 0 || self.heads == 0 || self.hidden % self.heads != 0 {
-            return Err(("heads", format!("hidden {} must be a positive multiple of heads {}", self.hidden, self.heads)));
+            return Err((
+                "heads",
+                format!(
+                    "hidden {} must be a positive multiple of heads {}",
+                    self.hidden, self.heads
+                ),
+            ));
         }
         if self.conv_width == 0 {
             return Err(("conv_width", "expected at least 1".into()));
         }
         if self.global_stages.is_empty() || self.local_stages.is_empty() {
-            return Err(("global_stages", "each branch needs at least one stage".into()));
+            return Err((
+                "global_stages",
+                "each branch needs at least one stage".into(),
+            ));
         }
         Ok(())
     }

@@ -47,14 +47,23 @@ pub fn measure<R>(f: impl FnOnce() -> R) -> (R, MacReport) {
     COUNTER.with(|c| *c.borrow_mut() = Some(Counter::default()));
     let out = f();
     let counter = COUNTER.with(|c| c.borrow_mut().take()).unwrap_or_default();
-    (out, MacReport { by_module: counter.totals })
+    (
+        out,
+        MacReport {
+            by_module: counter.totals,
+        },
+    )
 }
 
 /// Adds `macs` to the current module path (no-op when not measuring).
 pub fn add(macs: u64) {
     COUNTER.with(|c| {
         if let Some(counter) = c.borrow_mut().as_mut() {
-            let key = if counter.stack.is_empty() { "other".to_string() } else { counter.stack.join("/") };
+            let key = if counter.stack.is_empty() {
+                "other".to_string()
+            } else {
+                counter.stack.join("/")
+            };
             *counter.totals.entry(key).or_insert(0) += macs;
         }
     });

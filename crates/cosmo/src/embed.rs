@@ -4,7 +4,9 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::{Dropout, DropoutConfig, Embedding, EmbeddingConfig, LayerNorm, Linear, LinearConfig};
+use burn::nn::{
+    Dropout, DropoutConfig, Embedding, EmbeddingConfig, LayerNorm, Linear, LinearConfig,
+};
 use burn::prelude::*;
 
 use crate::blocks::attention::layer_norm;
@@ -52,7 +54,12 @@ impl ViewEmbeddingConfig {
 
 impl ViewEmbedding {
     /// feats [B,V,F], loc [B,V,7], nav_types [B,V] -> [B,V,D].
-    pub fn forward(&self, feats: Tensor<3>, loc: Tensor<3>, nav_types: Tensor<2, Int>) -> Tensor<3> {
+    pub fn forward(
+        &self,
+        feats: Tensor<3>,
+        loc: Tensor<3>,
+        nav_types: Tensor<2, Int>,
+    ) -> Tensor<3> {
         let _scope = crate::cost::scope("view_embedding");
         let x = self.img_norm.forward(ops::linear(&self.img, feats))
             + self.loc_norm.forward(ops::linear(&self.loc, loc))

@@ -7,7 +7,11 @@ pub enum CosmoError {
     #[error("{file}: {detail}")]
     Load { file: String, detail: String },
     #[error("{file}: key `{key}`: {detail}")]
-    Config { file: String, key: String, detail: String },
+    Config {
+        file: String,
+        key: String,
+        detail: String,
+    },
     #[error("model input `{field}`: {detail}")]
     Input { field: &'static str, detail: String },
 }

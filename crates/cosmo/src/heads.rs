@@ -40,7 +40,9 @@ impl ScoreHead {
     /// x [B,S,in] -> scores [B,S].
     pub fn forward(&self, x: Tensor<3>) -> Tensor<2> {
         let [b, s, _] = x.dims();
-        let h = self.norm.forward(activation::relu(ops::linear(&self.fc1, x)));
+        let h = self
+            .norm
+            .forward(activation::relu(ops::linear(&self.fc1, x)));
         ops::linear(&self.fc2, h).reshape([b, s])
     }
 }
@@ -49,7 +51,13 @@ impl ScoreHead {
 /// [B, 1+V, G] (stop -> stop, candidate view -> its unvisited node, and a
 /// visited candidate's score onto every unvisited non-candidate node).
 /// Masked entries (`valid` false) are set to [`ops::MASKED`].
-pub fn fuse(global: Tensor<2>, local: Tensor<2>, weight: Tensor<2>, routing: Tensor<3>, valid: Tensor<2, Bool>) -> Tensor<2> {
+pub fn fuse(
+    global: Tensor<2>,
+    local: Tensor<2>,
+    weight: Tensor<2>,
+    routing: Tensor<3>,
+    valid: Tensor<2, Bool>,
+) -> Tensor<2> {
     let [b, g] = global.dims();
     let l = local.dims()[1];
     let local_w = (local * (weight.clone().neg() + 1.0)).reshape([b, 1, l]);

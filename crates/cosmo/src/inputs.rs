@@ -99,7 +99,10 @@ pub struct MapBatch {
 
 fn check_len<T>(field: &'static str, v: &[T], want: usize) -> Result<(), CosmoError> {
     if v.len() != want {
-        return Err(CosmoError::Input { field, detail: format!("expected {want} values, got {}", v.len()) });
+        return Err(CosmoError::Input {
+            field,
+            detail: format!("expected {want} values, got {}", v.len()),
+        });
     }
     Ok(())
 }
@@ -108,7 +111,10 @@ fn check_prefix(field: &'static str, mask: &[bool], row: usize) -> Result<(), Co
     for (b, r) in mask.chunks(row.max(1)).enumerate() {
         let n = r.iter().take_while(|m| **m).count();
         if r[n..].iter().any(|m| *m) {
-            return Err(CosmoError::Input { field, detail: format!("row {b}: valid tokens must come before padding") });
+            return Err(CosmoError::Input {
+                field,
+                detail: format!("row {b}: valid tokens must come before padding"),
+            });
         }
     }
     Ok(())
@@ -119,8 +125,15 @@ impl TextBatch {
         check_len("text.ids", &self.ids, self.batch * self.len)?;
         check_len("text.mask", &self.mask, self.batch * self.len)?;
         check_prefix("text.mask", &self.mask, self.len)?;
-        if self.mask.chunks(self.len.max(1)).any(|r| !r.first().copied().unwrap_or(false)) {
-            return Err(CosmoError::Input { field: "text.mask", detail: "every instruction needs at least one token".into() });
+        if self
+            .mask
+            .chunks(self.len.max(1))
+            .any(|r| !r.first().copied().unwrap_or(false))
+        {
+            return Err(CosmoError::Input {
+                field: "text.mask",
+                detail: "every instruction needs at least one token".into(),
+            });
         }
         Ok(())
     }
@@ -137,7 +150,10 @@ impl PanoBatch {
         check_len("pano.local_pos", &self.local_pos, b * (v + 1) * 14)?;
         check_prefix("pano.mask", &self.mask, v)?;
         if let Some(t) = self.nav_types.iter().find(|t| !(0..=2).contains(*t)) {
-            return Err(CosmoError::Input { field: "pano.nav_types", detail: format!("expected 0, 1 or 2, got {t}") });
+            return Err(CosmoError::Input {
+                field: "pano.nav_types",
+                detail: format!("expected 0, 1 or 2, got {t}"),
+            });
         }
         Ok(())
     }
@@ -156,17 +172,26 @@ impl MapBatch {
         check_prefix("map.kinds", &valid, g)?;
         for (row, kinds) in self.kinds.chunks(g.max(1)).enumerate() {
             if kinds.first() != Some(&NodeKind::Stop) || kinds[1..].contains(&NodeKind::Stop) {
-                return Err(CosmoError::Input { field: "map.kinds", detail: format!("row {row}: token 0 and only token 0 must be Stop") });
+                return Err(CosmoError::Input {
+                    field: "map.kinds",
+                    detail: format!("row {row}: token 0 and only token 0 must be Stop"),
+                });
             }
             if kinds.iter().filter(|k| **k == NodeKind::Current).count() != 1 {
-                return Err(CosmoError::Input { field: "map.kinds", detail: format!("row {row}: expected exactly one Current node") });
+                return Err(CosmoError::Input {
+                    field: "map.kinds",
+                    detail: format!("row {row}: expected exactly one Current node"),
+                });
             }
             for (t, k) in kinds.iter().enumerate() {
                 let i = row * g + t;
                 let id = self.node_ids[i];
                 let real = matches!(k, NodeKind::Visited | NodeKind::Current | NodeKind::Ghost);
                 if real && id < 0 {
-                    return Err(CosmoError::Input { field: "map.node_ids", detail: format!("row {row} token {t}: nodes need an id >= 0") });
+                    return Err(CosmoError::Input {
+                        field: "map.node_ids",
+                        detail: format!("row {row} token {t}: nodes need an id >= 0"),
+                    });
                 }
                 if (*k == NodeKind::Ghost) == self.ghost_observers[i].is_empty() {
                     return Err(CosmoError::Input {
@@ -182,12 +207,22 @@ impl MapBatch {
     /// The map token of the current node in row `b`.
     pub fn current_token(&self, b: usize) -> usize {
         let g = self.tokens;
-        self.kinds[b * g..(b + 1) * g].iter().position(|k| *k == NodeKind::Current).expect("validated: one Current node")
+        self.kinds[b * g..(b + 1) * g]
+            .iter()
+            .position(|k| *k == NodeKind::Current)
+            .expect("validated: one Current node")
     }
 }
 
 /// Pads each row of a [batch * old * width] vector to [batch * new * width] with `fill`.
-fn pad_rows<T: Clone>(v: &[T], batch: usize, old: usize, new: usize, width: usize, fill: T) -> Vec<T> {
+fn pad_rows<T: Clone>(
+    v: &[T],
+    batch: usize,
+    old: usize,
+    new: usize,
+    width: usize,
+    fill: T,
+) -> Vec<T> {
     let mut out = Vec::with_capacity(batch * new * width);
     for r in 0..batch {
         out.extend_from_slice(&v[r * old * width..(r + 1) * old * width]);
@@ -203,7 +238,11 @@ fn stack<T: Clone>(parts: impl Iterator<Item = Vec<T>>) -> Vec<T> {
 impl TextBatch {
     /// The same batch padded to `len` tokens (id 0, masked).
     pub fn padded_to(&self, len: usize) -> Self {
-        assert!(len >= self.len, "cannot pad {} tokens down to {len}", self.len);
+        assert!(
+            len >= self.len,
+            "cannot pad {} tokens down to {len}",
+            self.len
+        );
         Self {
             batch: self.batch,
             len,
@@ -274,7 +313,11 @@ impl MapBatch {
         for r in 0..b {
             for i in 0..tokens {
                 for j in 0..tokens {
-                    dist.push(if i < g && j < g { self.dist[(r * g + i) * g + j] } else { 0.0 });
+                    dist.push(if i < g && j < g {
+                        self.dist[(r * g + i) * g + j]
+                    } else {
+                        0.0
+                    });
                 }
             }
         }

@@ -12,7 +12,9 @@ fn lengths(mask: &Tensor<2, Bool>, t: usize) -> Tensor<2, Int> {
 }
 
 fn steps(b: usize, t: usize, device: &Device) -> Tensor<2, Int> {
-    Tensor::<1, Int>::arange(0..t as i64, device).reshape([1, t]).expand([b, t])
+    Tensor::<1, Int>::arange(0..t as i64, device)
+        .reshape([1, t])
+        .expand([b, t])
 }
 
 /// Index over 2S steps laying out [x_0 .. x_(n-1), x_(n-1) .. x_0, pad..]
@@ -23,7 +25,9 @@ pub fn bidirectional(mask: &Tensor<2, Bool>) -> (Tensor<2, Int>, Tensor<2, Bool>
     let n = lengths(mask, t);
     let j = steps(b, t, &mask.device());
     let back = (n.clone().mul_scalar(2) - j.clone()).sub_scalar(1);
-    let idx = j.clone().mask_where(j.clone().greater_equal(n.clone()), back);
+    let idx = j
+        .clone()
+        .mask_where(j.clone().greater_equal(n.clone()), back);
     let valid = j.lower(n.mul_scalar(2));
     let idx = idx.mask_fill(valid.clone().bool_not(), 0);
     (idx, valid)
@@ -51,7 +55,10 @@ pub fn reverse(mask: &Tensor<2, Bool>) -> Tensor<2, Int> {
 
 /// Index into cat([x, y], 1) (x padded to sx tokens) laying out the valid
 /// part of x then the valid part of y, and its step mask.
-pub fn concat(x_mask: &Tensor<2, Bool>, y_mask: &Tensor<2, Bool>) -> (Tensor<2, Int>, Tensor<2, Bool>) {
+pub fn concat(
+    x_mask: &Tensor<2, Bool>,
+    y_mask: &Tensor<2, Bool>,
+) -> (Tensor<2, Int>, Tensor<2, Bool>) {
     let [b, sx] = x_mask.dims();
     let sy = y_mask.dims()[1];
     let t = sx + sy;
@@ -59,7 +66,9 @@ pub fn concat(x_mask: &Tensor<2, Bool>, y_mask: &Tensor<2, Bool>) -> (Tensor<2, 
     let ny = lengths(y_mask, t);
     let j = steps(b, t, &x_mask.device());
     let from_y = (j.clone() - nx.clone()).add_scalar(sx as i64);
-    let idx = j.clone().mask_where(j.clone().greater_equal(nx.clone()), from_y);
+    let idx = j
+        .clone()
+        .mask_where(j.clone().greater_equal(nx.clone()), from_y);
     let valid = j.lower(nx + ny);
     let idx = idx.mask_fill(valid.clone().bool_not(), 0);
     (idx, valid)

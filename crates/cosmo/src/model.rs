@@ -45,7 +45,11 @@ pub struct NavModel {
 impl NavModelConfig {
     pub fn init(&self, device: &Device) -> NavModel {
         let d = self.hidden;
-        let head = |i| ScoreHeadConfig::new(i, d).with_ln_eps(self.ln_eps).init(device);
+        let head = |i| {
+            ScoreHeadConfig::new(i, d)
+                .with_ln_eps(self.ln_eps)
+                .init(device)
+        };
         NavModel {
             text: TextEncoderConfig::new()
                 .with_vocab(self.vocab)
@@ -158,7 +162,11 @@ impl NavModel {
     }
 
     /// Encodes the instructions and the CS3 text parts (once per episode).
-    pub fn begin_episode(&self, text: &TextBatch, device: &Device) -> Result<EpisodeState, CosmoError> {
+    pub fn begin_episode(
+        &self,
+        text: &TextBatch,
+        device: &Device,
+    ) -> Result<EpisodeState, CosmoError> {
         text.validate()?;
         let (b, l) = (text.batch, text.len);
         let ids = int_tensor(text.ids.clone(), [b, l], device);
@@ -188,11 +196,22 @@ impl NavModel {
     }
 
     /// One navigation step: scores for every map token (and objects).
-    pub fn step(&self, state: &mut EpisodeState, pano: &PanoBatch, map: &MapBatch) -> Result<StepOutput, CosmoError> {
+    pub fn step(
+        &self,
+        state: &mut EpisodeState,
+        pano: &PanoBatch,
+        map: &MapBatch,
+    ) -> Result<StepOutput, CosmoError> {
         pano.validate()?;
         map.validate()?;
         if pano.batch != state.batch || map.batch != state.batch {
-            return Err(CosmoError::Input { field: "batch", detail: format!("episode has {} rows, pano {}, map {}", state.batch, pano.batch, map.batch) });
+            return Err(CosmoError::Input {
+                field: "batch",
+                detail: format!(
+                    "episode has {} rows, pano {}, map {}",
+                    state.batch, pano.batch, map.batch
+                ),
+            });
         }
         let device = state.text.device();
         let (b, v, g, d) = (state.batch, pano.tokens, map.tokens, self.d());
@@ -209,15 +228,25 @@ impl NavModel {
         };
 
         // Cache this step's observations and current-node vectors.
-        let obs = if self.ghost_encode { views } else { encoded.clone() };
-        let current_ids: Vec<i64> = (0..b).map(|r| map.node_ids[r * g + map.current_token(r)]).collect();
+        let obs = if self.ghost_encode {
+            views
+        } else {
+            encoded.clone()
+        };
+        let current_ids: Vec<i64> = (0..b)
+            .map(|r| map.node_ids[r * g + map.current_token(r)])
+            .collect();
         for r in 0..b {
             for t in 0..v {
                 if pano.mask[r * v + t] {
-                    state.obs_index.insert((r, current_ids[r], t), state.obs_rows + r * v + t);
+                    state
+                        .obs_index
+                        .insert((r, current_ids[r], t), state.obs_rows + r * v + t);
                 }
             }
-            state.node_index.insert((r, current_ids[r]), state.node_rows + r);
+            state
+                .node_index
+                .insert((r, current_ids[r]), state.node_rows + r);
         }
         state.obs_blocks.push(obs.reshape([b * v, d]));
         state.obs_rows += b * v;
@@ -244,7 +273,10 @@ impl NavModel {
                     NodeKind::Visited | NodeKind::Current => {
                         let row = state.node_index.get(&(r, map.node_ids[i])).ok_or_else(|| CosmoError::Input {
                             field: "map.kinds",
-                            detail: format!("row {r} token {t}: visited node {} was never current in this episode", map.node_ids[i]),
+                            detail: format!(
+                                "row {r} token {t}: visited node {} was never current in this episode",
+                                map.node_ids[i]
+                            ),
                         })?;
                         1 + *row as i64
                     }
@@ -256,7 +288,9 @@ impl NavModel {
             }
         }
         debug_assert_eq!(ghost_ord, n_ghost);
-        let map_x = sources.select(0, int_tensor(token_src, [b * g], &device)).reshape([b, g, d]);
+        let map_x = sources
+            .select(0, int_tensor(token_src, [b * g], &device))
+            .reshape([b, g, d]);
 
         // Global branch over [stop] + map nodes.
         let map_mask_v: Vec<bool> = map.kinds.iter().map(|k| *k != NodeKind::Pad).collect();
@@ -266,10 +300,19 @@ impl NavModel {
             let _s = crate::cost::scope("global");
             let pos = float_tensor(&map.pos, [b, g, 7], &device);
             let steps = int_tensor(map.step_ids.clone(), [b, g], &device);
-            let x = map_x + self.step_embedding.forward(steps) + self.global_pos_norm.forward(ops::linear(&self.global_pos, pos));
+            let x = map_x
+                + self.step_embedding.forward(steps)
+                + self
+                    .global_pos_norm
+                    .forward(ops::linear(&self.global_pos, pos));
             let dist = float_tensor(&map.dist, [b, g, g, 1], &device);
             let bias = self.graph_bias.forward(dist).reshape([b, g, g]);
-            let ctx = TextContext { text: state.text.clone(), mask: &state.text_mask, mask_add: text_mask_add.clone(), cs3: &state.cs3_global };
+            let ctx = TextContext {
+                text: state.text.clone(),
+                mask: &state.text_mask,
+                mask_add: text_mask_add.clone(),
+                cs3: &state.cs3_global,
+            };
             self.global.forward(x, &map_mask, Some(bias), &ctx)
         };
 
@@ -278,14 +321,22 @@ impl NavModel {
             let _s = crate::cost::scope("local");
             let pos = float_tensor(&pano.local_pos, [b, v + 1, 14], &device);
             let tokens = Tensor::cat(vec![Tensor::<3>::zeros([b, 1, d], &device), encoded], 1);
-            let x = tokens + self.local_pos_norm.forward(ops::linear(&self.local_pos, pos));
+            let x = tokens
+                + self
+                    .local_pos_norm
+                    .forward(ops::linear(&self.local_pos, pos));
             let mut lm = Vec::with_capacity(b * (v + 1));
             for r in 0..b {
                 lm.push(true);
                 lm.extend_from_slice(&pano.mask[r * v..(r + 1) * v]);
             }
             let local_mask = bool_tensor(&lm, [b, v + 1], &device);
-            let ctx = TextContext { text: state.text.clone(), mask: &state.text_mask, mask_add: text_mask_add, cs3: &state.cs3_local };
+            let ctx = TextContext {
+                text: state.text.clone(),
+                mask: &state.text_mask,
+                mask_add: text_mask_add,
+                cs3: &state.cs3_local,
+            };
             self.local.forward(x, &local_mask, None, &ctx)
         };
 
@@ -293,8 +344,30 @@ impl NavModel {
         Ok(self.heads(global_x, local_x, pano, map, &device))
     }
 
+    /// A teacher-forced episode: the text once, then each step's inputs in
+    /// order (the caller decides the actions, e.g. the expert's). Under an
+    /// autodiff device the outputs share one graph, so a loss summed over
+    /// steps needs one backward.
+    pub fn forward_episode(
+        &self,
+        text: &TextBatch,
+        steps: &[(PanoBatch, MapBatch)],
+        device: &Device,
+    ) -> Result<Vec<StepOutput>, CosmoError> {
+        let mut state = self.begin_episode(text, device)?;
+        steps
+            .iter()
+            .map(|(p, m)| self.step(&mut state, p, m))
+            .collect()
+    }
+
     /// Ghost node vectors [n_ghost, D] in (row, token) order, or None.
-    fn ghost_vectors(&self, state: &EpisodeState, map: &MapBatch, device: &Device) -> Result<Option<Tensor<2>>, CosmoError> {
+    fn ghost_vectors(
+        &self,
+        state: &EpisodeState,
+        map: &MapBatch,
+        device: &Device,
+    ) -> Result<Option<Tensor<2>>, CosmoError> {
         let g = map.tokens;
         let mut lists = Vec::new();
         for (i, k) in map.kinds.iter().enumerate() {
@@ -305,10 +378,17 @@ impl NavModel {
             let rows: Result<Vec<usize>, CosmoError> = map.ghost_observers[i]
                 .iter()
                 .map(|(id, view)| {
-                    state.obs_index.get(&(r, *id, *view)).copied().ok_or_else(|| CosmoError::Input {
-                        field: "map.ghost_observers",
-                        detail: format!("row {r} token {}: observer node {id} view {view} was never observed as current", i % g),
-                    })
+                    state
+                        .obs_index
+                        .get(&(r, *id, *view))
+                        .copied()
+                        .ok_or_else(|| CosmoError::Input {
+                            field: "map.ghost_observers",
+                            detail: format!(
+                                "row {r} token {}: observer node {id} view {view} was never observed as current",
+                                i % g
+                            ),
+                        })
                 })
                 .collect();
             lists.push(rows?);
@@ -316,7 +396,11 @@ impl NavModel {
         if lists.is_empty() {
             return Ok(None);
         }
-        let (n, m, d) = (lists.len(), lists.iter().map(Vec::len).max().unwrap_or(1), self.d());
+        let (n, m, d) = (
+            lists.len(),
+            lists.iter().map(Vec::len).max().unwrap_or(1),
+            self.d(),
+        );
         let mut idx = vec![0i64; n * m];
         let mut mask = vec![false; n * m];
         for (j, rows) in lists.iter().enumerate() {
@@ -326,18 +410,35 @@ impl NavModel {
             }
         }
         let all = Tensor::cat(state.obs_blocks.clone(), 0);
-        let tokens = all.select(0, int_tensor(idx, [n * m], device)).reshape([n, m, d]);
+        let tokens = all
+            .select(0, int_tensor(idx, [n * m], device))
+            .reshape([n, m, d]);
         let mask = bool_tensor(&mask, [n, m], device);
         let _s = crate::cost::scope("node_encoder");
-        Ok(Some(if self.ghost_encode { self.node_encoder.forward(tokens, &mask).1 } else { ops::masked_mean(tokens, mask) }))
+        Ok(Some(if self.ghost_encode {
+            self.node_encoder.forward(tokens, &mask).1
+        } else {
+            ops::masked_mean(tokens, mask)
+        }))
     }
 
-    fn heads(&self, global_x: Tensor<3>, local_x: Tensor<3>, pano: &PanoBatch, map: &MapBatch, device: &Device) -> StepOutput {
+    fn heads(
+        &self,
+        global_x: Tensor<3>,
+        local_x: Tensor<3>,
+        pano: &PanoBatch,
+        map: &MapBatch,
+        device: &Device,
+    ) -> StepOutput {
         let [b, g, d] = global_x.dims();
         let v = pano.tokens;
         let global_scores = self.global_head.forward(global_x.clone());
         let local_scores = self.local_head.forward(local_x.clone());
-        let stops = Tensor::cat(vec![global_x.narrow(1, 0, 1), local_x.clone().narrow(1, 0, 1)], 2).reshape([b, 1, 2 * d]);
+        let stops = Tensor::cat(
+            vec![global_x.narrow(1, 0, 1), local_x.clone().narrow(1, 0, 1)],
+            2,
+        )
+        .reshape([b, 1, 2 * d]);
         let w = activation::sigmoid(self.fuse_head.forward(stops)); // [B,1]
 
         // Routing of local scores onto map tokens (DUET's backtracking rule).
@@ -377,14 +478,29 @@ impl NavModel {
         let routing = float_tensor(&routing, [b, v + 1, g], device);
         let fused_mask = bool_tensor(&fused_valid, [b, g], device);
         let local_mask = bool_tensor(&local_valid, [b, v + 1], device);
-        let fused = fuse(global_scores.clone(), local_scores.clone(), w.clone(), routing, fused_mask.clone());
+        let fused = fuse(
+            global_scores.clone(),
+            local_scores.clone(),
+            w.clone(),
+            routing,
+            fused_mask.clone(),
+        );
         let global = (global_scores * w.clone()).mask_fill(fused_mask.clone().bool_not(), MASKED);
         let local = (local_scores * (w.neg() + 1.0)).mask_fill(local_mask.bool_not(), MASKED);
         let objects = self.og_head.as_ref().map(|h| {
-            let obj: Vec<bool> = (0..b * v).map(|i| pano.mask[i] && pano.nav_types[i] == 2).collect();
+            let obj: Vec<bool> = (0..b * v)
+                .map(|i| pano.mask[i] && pano.nav_types[i] == 2)
+                .collect();
             let obj = bool_tensor(&obj, [b, v], device);
-            h.forward(local_x.narrow(1, 1, v)).mask_fill(obj.bool_not(), MASKED)
+            h.forward(local_x.narrow(1, 1, v))
+                .mask_fill(obj.bool_not(), MASKED)
         });
-        StepOutput { fused, fused_mask, global, local, objects }
+        StepOutput {
+            fused,
+            fused_mask,
+            global,
+            local,
+            objects,
+        }
     }
 }

@@ -7,7 +7,9 @@ use burn::module::Module;
 use burn::nn::LayerNorm;
 use burn::prelude::*;
 
-use crate::blocks::attention::{additive_mask, layer_norm, TransformerLayer, TransformerLayerConfig};
+use crate::blocks::attention::{
+    additive_mask, layer_norm, TransformerLayer, TransformerLayerConfig,
+};
 use crate::ops;
 
 #[derive(Config, Debug)]
@@ -45,7 +47,9 @@ impl NodeEncoderConfig {
                         .init(device)
                 })
                 .collect(),
-            final_norm: self.final_ln.then(|| layer_norm(self.d_model, self.ln_eps, device)),
+            final_norm: self
+                .final_ln
+                .then(|| layer_norm(self.d_model, self.ln_eps, device)),
         }
     }
 }

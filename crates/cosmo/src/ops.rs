@@ -59,7 +59,12 @@ pub fn selective_scan(
 }
 
 /// Final state h_T [B,E,N] of the scan; counts 2 MACs per (t, e, n).
-pub fn selective_scan_final_state(u: Tensor<3>, delta: Tensor<3>, a: Tensor<2>, b: Tensor<3>) -> Tensor<3> {
+pub fn selective_scan_final_state(
+    u: Tensor<3>,
+    delta: Tensor<3>,
+    a: Tensor<2>,
+    b: Tensor<3>,
+) -> Tensor<3> {
     let [bs, t, e] = u.dims();
     let n = a.dims()[1];
     crate::cost::add((2 * bs * t * e * n) as u64);

@@ -25,10 +25,14 @@ pub const PROBE_VISITED: usize = 6;
 
 /// Deterministic filler values in [-1, 1).
 fn filler(n: usize, seed: u64) -> Vec<f32> {
-    let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
     (0..n)
         .map(|_| {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
         })
         .collect()
@@ -38,8 +42,23 @@ fn filler(n: usize, seed: u64) -> Vec<f32> {
 pub fn probe_text(cfg: &NavModelConfig) -> TextBatch {
     let l = PROBE_TEXT_TOKENS;
     let vocab = cfg.vocab as i64;
-    let ids = (0..l as i64).map(|i| if i == 0 { 101 % vocab } else if i as usize == l - 1 { 102 % vocab } else { (1000 + 37 * i) % vocab }).collect();
-    TextBatch { batch: 1, len: l, ids, mask: vec![true; l] }
+    let ids = (0..l as i64)
+        .map(|i| {
+            if i == 0 {
+                101 % vocab
+            } else if i as usize == l - 1 {
+                102 % vocab
+            } else {
+                (1000 + 37 * i) % vocab
+            }
+        })
+        .collect();
+    TextBatch {
+        batch: 1,
+        len: l,
+        ids,
+        mask: vec![true; l],
+    }
 }
 
 /// The probe's step inputs: map tokens [stop, current (id 0), visited ids
@@ -56,7 +75,9 @@ pub fn probe_step(cfg: &NavModelConfig) -> (PanoBatch, MapBatch) {
     let mut local_pos = filler((v + 1) * 14, 3);
     for t in 0..v {
         if nav_types[t] != 1 {
-            local_pos[(t + 1) * 14 + 7..(t + 2) * 14].iter_mut().for_each(|x| *x = 0.0);
+            local_pos[(t + 1) * 14 + 7..(t + 2) * 14]
+                .iter_mut()
+                .for_each(|x| *x = 0.0);
         }
     }
     let pano = PanoBatch {
@@ -74,17 +95,42 @@ pub fn probe_step(cfg: &NavModelConfig) -> (PanoBatch, MapBatch) {
     kinds.extend(std::iter::repeat_n(NodeKind::Visited, PROBE_VISITED - 1));
     kinds.extend(std::iter::repeat_n(NodeKind::Ghost, PROBE_GHOSTS));
     let node_ids = (0..g as i64).map(|t| t - 1).collect();
-    let ghost_observers = (0..g).map(|t| if t > PROBE_VISITED { vec![(0, cand_view(t - PROBE_VISITED - 1))] } else { vec![] }).collect();
+    let ghost_observers = (0..g)
+        .map(|t| {
+            if t > PROBE_VISITED {
+                vec![(0, cand_view(t - PROBE_VISITED - 1))]
+            } else {
+                vec![]
+            }
+        })
+        .collect();
     let mut pos = filler(g * 7, 4);
     pos[..7].iter_mut().for_each(|x| *x = 0.0);
-    let step_ids = (0..g as i64).map(|t| if (1..=PROBE_VISITED as i64).contains(&t) { PROBE_VISITED as i64 + 1 - t } else { 0 }).collect();
+    let step_ids = (0..g as i64)
+        .map(|t| {
+            if (1..=PROBE_VISITED as i64).contains(&t) {
+                PROBE_VISITED as i64 + 1 - t
+            } else {
+                0
+            }
+        })
+        .collect();
     let mut dist = vec![0f32; g * g];
     for i in 1..g {
         for j in 1..g {
             dist[i * g + j] = (i as f32 - j as f32).abs() * 2.0 / 30.0;
         }
     }
-    let map = MapBatch { batch: 1, tokens: g, kinds, node_ids, ghost_observers, pos, step_ids, dist };
+    let map = MapBatch {
+        batch: 1,
+        tokens: g,
+        kinds,
+        node_ids,
+        ghost_observers,
+        pos,
+        step_ids,
+        dist,
+    };
     (pano, map)
 }
 
@@ -92,7 +138,11 @@ pub fn probe_step(cfg: &NavModelConfig) -> (PanoBatch, MapBatch) {
 pub fn seed_probe_history(state: &mut EpisodeState, d: usize, device: &Device) {
     for id in 1..PROBE_VISITED as i64 {
         let v = filler(d, 10 + id as u64);
-        state.cache_node(0, id, Tensor::<1>::from_data(TensorData::new(v, [d]), device));
+        state.cache_node(
+            0,
+            id,
+            Tensor::<1>::from_data(TensorData::new(v, [d]), device),
+        );
     }
 }
 
@@ -116,10 +166,20 @@ pub fn parameters_by_module(m: &NavModel) -> BTreeMap<String, usize> {
     p.insert("node_encoder".into(), m.node_encoder.num_params());
     p.insert(
         "global".into(),
-        m.global.num_params() + m.global_pos.num_params() + m.global_pos_norm.num_params() + m.step_embedding.num_params() + m.graph_bias.num_params(),
+        m.global.num_params()
+            + m.global_pos.num_params()
+            + m.global_pos_norm.num_params()
+            + m.step_embedding.num_params()
+            + m.graph_bias.num_params(),
     );
-    p.insert("local".into(), m.local.num_params() + m.local_pos.num_params() + m.local_pos_norm.num_params());
-    p.insert("heads".into(), m.global_head.num_params() + m.local_head.num_params() + m.fuse_head.num_params());
+    p.insert(
+        "local".into(),
+        m.local.num_params() + m.local_pos.num_params() + m.local_pos_norm.num_params(),
+    );
+    p.insert(
+        "heads".into(),
+        m.global_head.num_params() + m.local_head.num_params() + m.fuse_head.num_params(),
+    );
     if let Some(h) = &m.og_head {
         p.insert("og_head".into(), h.num_params());
     }
@@ -143,9 +203,20 @@ pub fn model_info(cfg: &NavModelConfig, device: &Device) -> ModelInfo {
     let model = cfg.init(device);
     let by_module = parameters_by_module(&model);
     let parameters = model.num_params();
-    let og = if model.og_head.is_some() { 0 } else { ScoreHeadConfig::new(cfg.hidden, cfg.hidden).init(device).num_params() };
+    let og = if model.og_head.is_some() {
+        0
+    } else {
+        ScoreHeadConfig::new(cfg.hidden, cfg.hidden)
+            .init(device)
+            .num_params()
+    };
     let report = probe_macs(&model, cfg, device);
-    let macs_cs3_text = report.by_module.iter().filter(|(k, _)| k.contains("cs3_text")).map(|(_, v)| v).sum();
+    let macs_cs3_text = report
+        .by_module
+        .iter()
+        .filter(|(k, _)| k.contains("cs3_text"))
+        .map(|(_, v)| v)
+        .sum();
     ModelInfo {
         parameters,
         parameters_with_og_head: parameters + og,
@@ -161,11 +232,25 @@ pub fn model_info(cfg: &NavModelConfig, device: &Device) -> ModelInfo {
 /// Step 1 at node 0 sees ghosts 1 (view 1) and 2 (view 3); step 2 moves to
 /// node 1, which sees ghost 2 again (view 2), a new ghost 3 (view 4) and the
 /// visited node 0 (view 0, the backtracking candidate).
-pub fn toy_episode(cfg: &NavModelConfig, text_len: usize, views: usize, objects: usize, seed: u64) -> (TextBatch, Vec<(PanoBatch, MapBatch)>) {
+pub fn toy_episode(
+    cfg: &NavModelConfig,
+    text_len: usize,
+    views: usize,
+    objects: usize,
+    seed: u64,
+) -> (TextBatch, Vec<(PanoBatch, MapBatch)>) {
     assert!(views >= 5, "the toy episode needs 5 views");
     let vocab = cfg.vocab as i64;
-    let ids = filler(text_len, seed).iter().map(|x| ((x.abs() * 1e4) as i64) % vocab).collect();
-    let text = TextBatch { batch: 1, len: text_len, ids, mask: vec![true; text_len] };
+    let ids = filler(text_len, seed)
+        .iter()
+        .map(|x| ((x.abs() * 1e4) as i64) % vocab)
+        .collect();
+    let text = TextBatch {
+        batch: 1,
+        len: text_len,
+        ids,
+        mask: vec![true; text_len],
+    };
     let v = views + objects;
     let pano = |cands: &[(usize, i64)], s: u64| {
         let mut nav_types = vec![0i64; v];
@@ -178,7 +263,9 @@ pub fn toy_episode(cfg: &NavModelConfig, text_len: usize, views: usize, objects:
         }
         for t in 0..v {
             if nav_types[t] != 1 {
-                local_pos[(t + 1) * 14 + 7..(t + 2) * 14].iter_mut().for_each(|x| *x = 0.0);
+                local_pos[(t + 1) * 14 + 7..(t + 2) * 14]
+                    .iter_mut()
+                    .for_each(|x| *x = 0.0);
             }
         }
         PanoBatch {
@@ -197,7 +284,10 @@ pub fn toy_episode(cfg: &NavModelConfig, text_len: usize, views: usize, objects:
         let g = kinds.len();
         let mut pos = filler(g * 7, s);
         pos[..7].iter_mut().for_each(|x| *x = 0.0);
-        let mut dist = filler(g * g, s + 1).iter().map(|x| x.abs()).collect::<Vec<_>>();
+        let mut dist = filler(g * g, s + 1)
+            .iter()
+            .map(|x| x.abs())
+            .collect::<Vec<_>>();
         for i in 0..g {
             for j in 0..g {
                 if i == 0 || j == 0 || i == j {
@@ -207,12 +297,26 @@ pub fn toy_episode(cfg: &NavModelConfig, text_len: usize, views: usize, objects:
                 }
             }
         }
-        MapBatch { batch: 1, tokens: g, kinds, node_ids: (0..g as i64).map(|t| t - 1).collect(), ghost_observers: obs, pos, step_ids: steps, dist }
+        MapBatch {
+            batch: 1,
+            tokens: g,
+            kinds,
+            node_ids: (0..g as i64).map(|t| t - 1).collect(),
+            ghost_observers: obs,
+            pos,
+            step_ids: steps,
+            dist,
+        }
     };
     use NodeKind::*;
     let step1 = (
         pano(&[(1, 2), (3, 3)], seed + 10),
-        map(vec![Stop, Current, Ghost, Ghost], vec![vec![], vec![], vec![(0, 1)], vec![(0, 3)]], vec![0, 1, 0, 0], seed + 20),
+        map(
+            vec![Stop, Current, Ghost, Ghost],
+            vec![vec![], vec![], vec![(0, 1)], vec![(0, 3)]],
+            vec![0, 1, 0, 0],
+            seed + 20,
+        ),
     );
     let step2 = (
         pano(&[(0, 1), (2, 3), (4, 4)], seed + 30),

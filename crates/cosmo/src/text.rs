@@ -9,7 +9,9 @@ use burn::nn::{Dropout, DropoutConfig, Embedding, EmbeddingConfig, LayerNorm};
 use burn::prelude::*;
 use burn::store::{ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
 
-use crate::blocks::attention::{additive_mask, layer_norm, TransformerLayer, TransformerLayerConfig};
+use crate::blocks::attention::{
+    additive_mask, layer_norm, TransformerLayer, TransformerLayerConfig,
+};
 use crate::error::CosmoError;
 
 #[derive(Config, Debug)]
@@ -79,10 +81,14 @@ impl TextEncoder {
         let _scope = crate::cost::scope("text");
         let [b, l] = ids.dims();
         let device = ids.device();
-        let pos = Tensor::<1, Int>::arange(0..l as i64, &device).reshape([1, l]).expand([b, l]);
+        let pos = Tensor::<1, Int>::arange(0..l as i64, &device)
+            .reshape([1, l])
+            .expand([b, l]);
         let types = Tensor::<2, Int>::zeros([b, l], &device);
         let e = &self.embeddings;
-        let x = e.word_embeddings.forward(ids) + e.position_embeddings.forward(pos) + e.token_type_embeddings.forward(types);
+        let x = e.word_embeddings.forward(ids)
+            + e.position_embeddings.forward(pos)
+            + e.token_type_embeddings.forward(types);
         let mut x = e.dropout.forward(e.layer_norm.forward(x));
         let mask_add = additive_mask(mask);
         for layer in &self.layers {
@@ -97,29 +103,49 @@ impl TextEncoder {
     pub fn load_bert_safetensors(&mut self, path: &Path) -> Result<(), CosmoError> {
         let file = path.display().to_string();
         if !path.is_file() {
-            return Err(CosmoError::Load { file, detail: "no such file".into() });
+            return Err(CosmoError::Load {
+                file,
+                detail: "no such file".into(),
+            });
         }
         let l = r"encoder\.layer\.(\d+)\.";
         let mut store = SafetensorsStore::from_file(path)
             .with_from_adapter(PyTorchToBurnAdapter)
             .with_key_remapping(r"^bert\.", "")
             .with_key_remapping(r"\.LayerNorm\.", ".layer_norm.")
-            .with_key_remapping(format!(r"{l}attention\.self\.(query|key|value)\."), "layers.$1.attn.$2.")
-            .with_key_remapping(format!(r"{l}attention\.output\.dense\."), "layers.$1.attn.out.")
-            .with_key_remapping(format!(r"{l}attention\.output\.layer_norm\."), "layers.$1.attn_norm.")
+            .with_key_remapping(
+                format!(r"{l}attention\.self\.(query|key|value)\."),
+                "layers.$1.attn.$2.",
+            )
+            .with_key_remapping(
+                format!(r"{l}attention\.output\.dense\."),
+                "layers.$1.attn.out.",
+            )
+            .with_key_remapping(
+                format!(r"{l}attention\.output\.layer_norm\."),
+                "layers.$1.attn_norm.",
+            )
             .with_key_remapping(format!(r"{l}intermediate\.dense\."), "layers.$1.ffn.fc1.")
             .with_key_remapping(format!(r"{l}output\.dense\."), "layers.$1.ffn.fc2.")
             .with_key_remapping(format!(r"{l}output\.layer_norm\."), "layers.$1.ffn_norm.")
             .allow_partial(true);
-        let result = self.load_from(&mut store).map_err(|e| CosmoError::Load { file: file.clone(), detail: format!("{e:?}") })?;
+        let result = self.load_from(&mut store).map_err(|e| CosmoError::Load {
+            file: file.clone(),
+            detail: format!("{e:?}"),
+        })?;
         if !result.errors.is_empty() {
-            return Err(CosmoError::Load { file, detail: format!("tensors that do not fit: {:?}", result.errors) });
+            return Err(CosmoError::Load {
+                file,
+                detail: format!("tensors that do not fit: {:?}", result.errors),
+            });
         }
         if !result.missing.is_empty() {
             let missing: Vec<&str> = result.missing.iter().map(|(k, _)| k.as_str()).collect();
             return Err(CosmoError::Load {
                 file,
-                detail: format!("missing keys (expected HF BERT names, e.g. encoder.layer.0.attention.self.query.weight): {missing:?}"),
+                detail: format!(
+                    "missing keys (expected HF BERT names, e.g. encoder.layer.0.attention.self.query.weight): {missing:?}"
+                ),
             });
         }
         Ok(())

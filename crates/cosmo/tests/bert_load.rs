@@ -17,7 +17,10 @@ const P: usize = 32;
 struct Rng(u64);
 impl Rng {
     fn next(&mut self) -> f32 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
     }
     fn vec(&mut self, n: usize, scale: f32) -> Vec<f32> {
@@ -36,27 +39,117 @@ fn random_bert(seed: u64) -> Tensors {
         let v = r.vec(n, scale).into_iter().map(|x| x + offset).collect();
         t.insert(name.to_string(), (shape, v));
     };
-    put("bert.embeddings.word_embeddings.weight", vec![V, D], &mut r, 0.5, 0.0);
-    put("bert.embeddings.position_embeddings.weight", vec![P, D], &mut r, 0.5, 0.0);
-    put("bert.embeddings.token_type_embeddings.weight", vec![2, D], &mut r, 0.5, 0.0);
-    put("bert.embeddings.LayerNorm.weight", vec![D], &mut r, 0.2, 1.0);
+    put(
+        "bert.embeddings.word_embeddings.weight",
+        vec![V, D],
+        &mut r,
+        0.5,
+        0.0,
+    );
+    put(
+        "bert.embeddings.position_embeddings.weight",
+        vec![P, D],
+        &mut r,
+        0.5,
+        0.0,
+    );
+    put(
+        "bert.embeddings.token_type_embeddings.weight",
+        vec![2, D],
+        &mut r,
+        0.5,
+        0.0,
+    );
+    put(
+        "bert.embeddings.LayerNorm.weight",
+        vec![D],
+        &mut r,
+        0.2,
+        1.0,
+    );
     put("bert.embeddings.LayerNorm.bias", vec![D], &mut r, 0.2, 0.0);
     for l in 0..L {
         let p = format!("bert.encoder.layer.{l}.");
         for m in ["query", "key", "value"] {
-            put(&format!("{p}attention.self.{m}.weight"), vec![D, D], &mut r, 0.3, 0.0);
-            put(&format!("{p}attention.self.{m}.bias"), vec![D], &mut r, 0.1, 0.0);
+            put(
+                &format!("{p}attention.self.{m}.weight"),
+                vec![D, D],
+                &mut r,
+                0.3,
+                0.0,
+            );
+            put(
+                &format!("{p}attention.self.{m}.bias"),
+                vec![D],
+                &mut r,
+                0.1,
+                0.0,
+            );
         }
-        put(&format!("{p}attention.output.dense.weight"), vec![D, D], &mut r, 0.3, 0.0);
-        put(&format!("{p}attention.output.dense.bias"), vec![D], &mut r, 0.1, 0.0);
-        put(&format!("{p}attention.output.LayerNorm.weight"), vec![D], &mut r, 0.2, 1.0);
-        put(&format!("{p}attention.output.LayerNorm.bias"), vec![D], &mut r, 0.2, 0.0);
-        put(&format!("{p}intermediate.dense.weight"), vec![F, D], &mut r, 0.3, 0.0);
-        put(&format!("{p}intermediate.dense.bias"), vec![F], &mut r, 0.1, 0.0);
-        put(&format!("{p}output.dense.weight"), vec![D, F], &mut r, 0.3, 0.0);
+        put(
+            &format!("{p}attention.output.dense.weight"),
+            vec![D, D],
+            &mut r,
+            0.3,
+            0.0,
+        );
+        put(
+            &format!("{p}attention.output.dense.bias"),
+            vec![D],
+            &mut r,
+            0.1,
+            0.0,
+        );
+        put(
+            &format!("{p}attention.output.LayerNorm.weight"),
+            vec![D],
+            &mut r,
+            0.2,
+            1.0,
+        );
+        put(
+            &format!("{p}attention.output.LayerNorm.bias"),
+            vec![D],
+            &mut r,
+            0.2,
+            0.0,
+        );
+        put(
+            &format!("{p}intermediate.dense.weight"),
+            vec![F, D],
+            &mut r,
+            0.3,
+            0.0,
+        );
+        put(
+            &format!("{p}intermediate.dense.bias"),
+            vec![F],
+            &mut r,
+            0.1,
+            0.0,
+        );
+        put(
+            &format!("{p}output.dense.weight"),
+            vec![D, F],
+            &mut r,
+            0.3,
+            0.0,
+        );
         put(&format!("{p}output.dense.bias"), vec![D], &mut r, 0.1, 0.0);
-        put(&format!("{p}output.LayerNorm.weight"), vec![D], &mut r, 0.2, 1.0);
-        put(&format!("{p}output.LayerNorm.bias"), vec![D], &mut r, 0.2, 0.0);
+        put(
+            &format!("{p}output.LayerNorm.weight"),
+            vec![D],
+            &mut r,
+            0.2,
+            1.0,
+        );
+        put(
+            &format!("{p}output.LayerNorm.bias"),
+            vec![D],
+            &mut r,
+            0.2,
+            0.0,
+        );
     }
     // Heads a real checkpoint carries and the encoder does not use.
     put("bert.pooler.dense.weight", vec![D, D], &mut r, 0.3, 0.0);
@@ -77,7 +170,11 @@ fn write_safetensors(path: &PathBuf, t: &Tensors) {
             header.push(',');
         }
         let shape: Vec<String> = shape.iter().map(|s| s.to_string()).collect();
-        header.push_str(&format!("\"{name}\":{{\"dtype\":\"F32\",\"shape\":[{}],\"data_offsets\":[{start},{}]}}", shape.join(","), data.len()));
+        header.push_str(&format!(
+            "\"{name}\":{{\"dtype\":\"F32\",\"shape\":[{}],\"data_offsets\":[{start},{}]}}",
+            shape.join(","),
+            data.len()
+        ));
     }
     header.push('}');
     while header.len() % 8 != 0 {
@@ -129,7 +226,9 @@ fn layer_norm(x: &mut [f32], g: &[f32], b: &[f32]) {
 fn dense(x: &[f32], w: &[f32], b: &[f32], d_in: usize) -> Vec<f32> {
     let d_out = b.len();
     x.chunks(d_in)
-        .flat_map(|row| (0..d_out).map(move |o| b[o] + (0..d_in).map(|i| row[i] * w[o * d_in + i]).sum::<f32>()))
+        .flat_map(|row| {
+            (0..d_out).map(move |o| b[o] + (0..d_in).map(|i| row[i] * w[o * d_in + i]).sum::<f32>())
+        })
         .collect()
 }
 
@@ -144,55 +243,113 @@ fn reference(t: &Tensors, ids: &[i64], valid: usize) -> Vec<f32> {
                 + g("bert.embeddings.position_embeddings.weight")[i * D + j]
                 + g("bert.embeddings.token_type_embeddings.weight")[j];
         }
-        layer_norm(&mut x[i * D..(i + 1) * D], g("bert.embeddings.LayerNorm.weight"), g("bert.embeddings.LayerNorm.bias"));
+        layer_norm(
+            &mut x[i * D..(i + 1) * D],
+            g("bert.embeddings.LayerNorm.weight"),
+            g("bert.embeddings.LayerNorm.bias"),
+        );
     }
     let hd = D / H;
     for l in 0..L {
         let p = |s: &str| format!("bert.encoder.layer.{l}.{s}");
-        let q = dense(&x, g(&p("attention.self.query.weight")), g(&p("attention.self.query.bias")), D);
-        let k = dense(&x, g(&p("attention.self.key.weight")), g(&p("attention.self.key.bias")), D);
-        let v = dense(&x, g(&p("attention.self.value.weight")), g(&p("attention.self.value.bias")), D);
+        let q = dense(
+            &x,
+            g(&p("attention.self.query.weight")),
+            g(&p("attention.self.query.bias")),
+            D,
+        );
+        let k = dense(
+            &x,
+            g(&p("attention.self.key.weight")),
+            g(&p("attention.self.key.bias")),
+            D,
+        );
+        let v = dense(
+            &x,
+            g(&p("attention.self.value.weight")),
+            g(&p("attention.self.value.bias")),
+            D,
+        );
         let mut ctx = vec![0f32; n * D];
         for h in 0..H {
             for i in 0..n {
                 let s: Vec<f64> = (0..valid)
-                    .map(|j| (0..hd).map(|c| (q[i * D + h * hd + c] * k[j * D + h * hd + c]) as f64).sum::<f64>() / (hd as f64).sqrt())
+                    .map(|j| {
+                        (0..hd)
+                            .map(|c| (q[i * D + h * hd + c] * k[j * D + h * hd + c]) as f64)
+                            .sum::<f64>()
+                            / (hd as f64).sqrt()
+                    })
                     .collect();
                 let m = s.iter().cloned().fold(f64::MIN, f64::max);
                 let z: f64 = s.iter().map(|v| (v - m).exp()).sum();
                 for c in 0..hd {
-                    ctx[i * D + h * hd + c] = (0..valid).map(|j| ((s[j] - m).exp() / z) as f32 * v[j * D + h * hd + c]).sum();
+                    ctx[i * D + h * hd + c] = (0..valid)
+                        .map(|j| ((s[j] - m).exp() / z) as f32 * v[j * D + h * hd + c])
+                        .sum();
                 }
             }
         }
-        let a = dense(&ctx, g(&p("attention.output.dense.weight")), g(&p("attention.output.dense.bias")), D);
+        let a = dense(
+            &ctx,
+            g(&p("attention.output.dense.weight")),
+            g(&p("attention.output.dense.bias")),
+            D,
+        );
         for i in 0..n {
             for j in 0..D {
                 x[i * D + j] += a[i * D + j];
             }
-            layer_norm(&mut x[i * D..(i + 1) * D], g(&p("attention.output.LayerNorm.weight")), g(&p("attention.output.LayerNorm.bias")));
+            layer_norm(
+                &mut x[i * D..(i + 1) * D],
+                g(&p("attention.output.LayerNorm.weight")),
+                g(&p("attention.output.LayerNorm.bias")),
+            );
         }
-        let f: Vec<f32> = dense(&x, g(&p("intermediate.dense.weight")), g(&p("intermediate.dense.bias")), D)
-            .into_iter()
-            .map(|v| (0.5 * v as f64 * (1.0 + erf(v as f64 / std::f64::consts::SQRT_2))) as f32)
-            .collect();
-        let o = dense(&f, g(&p("output.dense.weight")), g(&p("output.dense.bias")), F);
+        let f: Vec<f32> = dense(
+            &x,
+            g(&p("intermediate.dense.weight")),
+            g(&p("intermediate.dense.bias")),
+            D,
+        )
+        .into_iter()
+        .map(|v| (0.5 * v as f64 * (1.0 + erf(v as f64 / std::f64::consts::SQRT_2))) as f32)
+        .collect();
+        let o = dense(
+            &f,
+            g(&p("output.dense.weight")),
+            g(&p("output.dense.bias")),
+            F,
+        );
         for i in 0..n {
             for j in 0..D {
                 x[i * D + j] += o[i * D + j];
             }
-            layer_norm(&mut x[i * D..(i + 1) * D], g(&p("output.LayerNorm.weight")), g(&p("output.LayerNorm.bias")));
+            layer_norm(
+                &mut x[i * D..(i + 1) * D],
+                g(&p("output.LayerNorm.weight")),
+                g(&p("output.LayerNorm.bias")),
+            );
         }
     }
     x
 }
 
 fn config() -> TextEncoderConfig {
-    TextEncoderConfig::new().with_vocab(V).with_d_model(D).with_layers(L).with_heads(H).with_d_ffn(F).with_max_positions(P)
+    TextEncoderConfig::new()
+        .with_vocab(V)
+        .with_d_model(D)
+        .with_layers(L)
+        .with_heads(H)
+        .with_d_ffn(F)
+        .with_max_positions(P)
 }
 
 fn tmp(name: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("cosmo_bert_{}_{name}.safetensors", std::process::id()))
+    std::env::temp_dir().join(format!(
+        "cosmo_bert_{}_{name}.safetensors",
+        std::process::id()
+    ))
 }
 
 #[test]
@@ -209,7 +366,8 @@ fn loaded_bert_matches_naive_reference() {
     let ids: Vec<i64> = vec![1, 5, 9, 13, 17, 21, 2, 1, 40, 33, 8, 2, 0, 0];
     let valid = [7usize, 5];
     let mask: Vec<bool> = (0..14).map(|i| (i % 7) < valid[i / 7]).collect();
-    let idt = Tensor::<1, Int>::from_data(TensorData::new(ids.clone(), [14]), &device).reshape([2, 7]);
+    let idt =
+        Tensor::<1, Int>::from_data(TensorData::new(ids.clone(), [14]), &device).reshape([2, 7]);
     let mt = Tensor::<1, Bool>::from_data(TensorData::new(mask, [14]), &device).reshape([2, 7]);
     let out: Vec<f32> = enc.forward(idt, &mt).into_data().to_vec().unwrap();
     let mut max_err = 0f32;
@@ -233,11 +391,29 @@ fn random_init_differs_from_loaded_weights() {
     let mut loaded = config().init(&device);
     loaded.load_bert_safetensors(&path).unwrap();
     std::fs::remove_file(&path).ok();
-    let w = |e: &cosmo::text::TextEncoder| -> Vec<f32> { e.embeddings.word_embeddings.weight.val().into_data().to_vec().unwrap() };
-    assert_eq!(w(&loaded)[..D], tensors["bert.embeddings.word_embeddings.weight"].1[..D]);
+    let w = |e: &cosmo::text::TextEncoder| -> Vec<f32> {
+        e.embeddings
+            .word_embeddings
+            .weight
+            .val()
+            .into_data()
+            .to_vec()
+            .unwrap()
+    };
+    assert_eq!(
+        w(&loaded)[..D],
+        tensors["bert.embeddings.word_embeddings.weight"].1[..D]
+    );
     assert_ne!(w(&fresh)[..D], w(&loaded)[..D]);
     // Linear weights arrive transposed into burn's [in, out] layout.
-    let q: Vec<f32> = loaded.layers[0].attn.query.weight.val().into_data().to_vec().unwrap();
+    let q: Vec<f32> = loaded.layers[0]
+        .attn
+        .query
+        .weight
+        .val()
+        .into_data()
+        .to_vec()
+        .unwrap();
     let src = &tensors["bert.encoder.layer.0.attention.self.query.weight"].1;
     assert_eq!(q[1], src[D]); // burn [0][1] = torch [1][0]
 }

@@ -26,12 +26,19 @@ fn vals<const N: usize>(t: Tensor<N>) -> Vec<f32> {
 
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 fn mask(lens: &[usize], s: usize) -> Tensor<2, Bool> {
-    let v: Vec<bool> = lens.iter().flat_map(|n| (0..s).map(move |i| i < *n)).collect();
-    Tensor::<1, Bool>::from_data(TensorData::new(v, [lens.len() * s]), &dev()).reshape([lens.len(), s])
+    let v: Vec<bool> = lens
+        .iter()
+        .flat_map(|n| (0..s).map(move |i| i < *n))
+        .collect();
+    Tensor::<1, Bool>::from_data(TensorData::new(v, [lens.len() * s]), &dev())
+        .reshape([lens.len(), s])
 }
 
 /// x [1,n,D] followed by `pad` garbage tokens.
@@ -46,9 +53,19 @@ fn rand(shape: [usize; 3]) -> Tensor<3> {
 
 /// Runs `f` on each row alone (unpadded) and on the batch of both rows
 /// padded with garbage to `s`; returns the worst valid-token difference.
-fn batch_vs_rows(lens: [usize; 2], s: usize, f: impl Fn(Tensor<3>, &Tensor<2, Bool>) -> Tensor<3>) -> f32 {
+fn batch_vs_rows(
+    lens: [usize; 2],
+    s: usize,
+    f: impl Fn(Tensor<3>, &Tensor<2, Bool>) -> Tensor<3>,
+) -> f32 {
     let rows: Vec<Tensor<3>> = lens.iter().map(|n| rand([1, *n, D])).collect();
-    let padded = Tensor::cat(rows.iter().zip(lens).map(|(r, n)| with_garbage(r.clone(), s - n)).collect(), 0);
+    let padded = Tensor::cat(
+        rows.iter()
+            .zip(lens)
+            .map(|(r, n)| with_garbage(r.clone(), s - n))
+            .collect(),
+        0,
+    );
     let out = f(padded, &mask(&lens, s));
     let mut worst = 0f32;
     for (i, (r, n)) in rows.into_iter().zip(lens).enumerate() {
@@ -65,9 +82,17 @@ fn ssm() -> SsmConfig {
 
 #[test]
 fn text_encoder_ignores_padding() {
-    let enc = TextEncoderConfig::new().with_vocab(30).with_d_model(D).with_layers(2).with_heads(2).with_d_ffn(24).with_max_positions(32).init(&dev());
+    let enc = TextEncoderConfig::new()
+        .with_vocab(30)
+        .with_d_model(D)
+        .with_layers(2)
+        .with_heads(2)
+        .with_d_ffn(24)
+        .with_max_positions(32)
+        .init(&dev());
     let run = |ids: Vec<i64>, lens: &[usize], l: usize| {
-        let t = Tensor::<1, Int>::from_data(TensorData::new(ids, [lens.len() * l]), &dev()).reshape([lens.len(), l]);
+        let t = Tensor::<1, Int>::from_data(TensorData::new(ids, [lens.len() * l]), &dev())
+            .reshape([lens.len(), l]);
         enc.forward(t, &mask(lens, l))
     };
     let a: Vec<i64> = vec![1, 7, 3, 9, 2];
@@ -77,8 +102,14 @@ fn text_encoder_ignores_padding() {
     ids.extend(&b);
     ids.extend([5, 6, 7, 8, 9]);
     let both = run(ids, &[5, 3], 8);
-    let d1 = max_diff(&vals(run(a, &[5], 5)), &vals(both.clone().narrow(0, 0, 1).narrow(1, 0, 5)));
-    let d2 = max_diff(&vals(run(b, &[3], 3)), &vals(both.narrow(0, 1, 1).narrow(1, 0, 3)));
+    let d1 = max_diff(
+        &vals(run(a, &[5], 5)),
+        &vals(both.clone().narrow(0, 0, 1).narrow(1, 0, 5)),
+    );
+    let d2 = max_diff(
+        &vals(run(b, &[3], 3)),
+        &vals(both.narrow(0, 1, 1).narrow(1, 0, 3)),
+    );
     assert!(d1 < TOL && d2 < TOL, "{d1} {d2}");
 }
 
@@ -88,7 +119,13 @@ fn node_encoder_ignores_padding() {
     let d = batch_vs_rows([5, 3], 7, |x, m| enc.forward(x, m).0);
     assert!(d < TOL, "tokens differ by {d}");
     let rows = [rand([1, 4, D]), rand([1, 2, D])];
-    let padded = Tensor::cat(vec![with_garbage(rows[0].clone(), 2), with_garbage(rows[1].clone(), 4)], 0);
+    let padded = Tensor::cat(
+        vec![
+            with_garbage(rows[0].clone(), 2),
+            with_garbage(rows[1].clone(), 4),
+        ],
+        0,
+    );
     let pooled = vals(enc.forward(padded, &mask(&[4, 2], 6)).1);
     for (i, n) in [4usize, 2].iter().enumerate() {
         let alone = vals(enc.forward(rows[i].clone(), &mask(&[*n], *n)).1);
@@ -118,7 +155,10 @@ fn rss_matches_explicit_flip_definition() {
     let seq = Tensor::cat(vec![xi.clone(), xi.flip([1])], 1);
     let y = rss.core.scan(seq, &mask(&[2 * n], 2 * n));
     let y = y.clone().narrow(1, 0, n) + y.narrow(1, n, n).flip([1]);
-    let want = vals(rss.norm.forward(x + rss.out_proj.forward(y * activation::silu(z))));
+    let want = vals(
+        rss.norm
+            .forward(x + rss.out_proj.forward(y * activation::silu(z))),
+    );
     assert!(max_diff(&got, &want) < TOL);
 }
 
@@ -133,7 +173,12 @@ fn mamba_variants_ignore_padding() {
     let m = ssm().init_mamba(true, &dev());
     let (x, t) = (rand([1, 3, D]), rand([1, 4, D]));
     let alone = vals(m.forward_concat(x.clone(), &mask(&[3], 3), t.clone(), &mask(&[4], 4)));
-    let padded = vals(m.forward_concat(with_garbage(x, 2), &mask(&[3], 5), with_garbage(t, 3), &mask(&[4], 7)));
+    let padded = vals(m.forward_concat(
+        with_garbage(x, 2),
+        &mask(&[3], 5),
+        with_garbage(t, 3),
+        &mask(&[4], 7),
+    ));
     assert!(max_diff(&alone, &padded[..3 * D]) < TOL);
 }
 
@@ -144,17 +189,28 @@ fn cs3_ignores_text_and_token_padding() {
     let text = cs3.encode_text(t.clone(), &mask(&[6], 6));
     let text_padded = cs3.encode_text(with_garbage(t.clone(), 5), &mask(&[6], 11));
     assert!(max_diff(&vals(text.h.clone()), &vals(text_padded.h.clone())) < TOL);
-    assert!(max_diff(&vals(text.u_last.clone()), &vals(text_padded.u_last.clone())) < TOL);
+    assert!(
+        max_diff(
+            &vals(text.u_last.clone()),
+            &vals(text_padded.u_last.clone())
+        ) < TOL
+    );
     let alone = vals(cs3.forward(x.clone(), &text));
     let padded = vals(cs3.forward(with_garbage(x.clone(), 3), &text_padded));
     assert!(max_diff(&alone, &padded[..4 * D]) < TOL);
 
     // Definition: the scan's last output over [y | flip y] equals C.h_T + D u_T.
     let m = 6;
-    let u_in = cs3.in_proj_y.forward(Tensor::cat(vec![t.clone(), t.flip([1])], 1));
+    let u_in = cs3
+        .in_proj_y
+        .forward(Tensor::cat(vec![t.clone(), t.flip([1])], 1));
     let s = cs3.core.prepare(u_in, &mask(&[2 * m], 2 * m));
-    let c = cs3.c_proj.forward(x.clone().narrow(1, 0, 1)).expand([1, 2 * m, 4]);
-    let y = cosmo::scan::naive::selective_scan(s.u, s.delta, cs3.core.a(), s.b, c, cs3.core.d.val());
+    let c = cs3
+        .c_proj
+        .forward(x.clone().narrow(1, 0, 1))
+        .expand([1, 2 * m, 4]);
+    let y =
+        cosmo::scan::naive::selective_scan(s.u, s.delta, cs3.core.a(), s.b, c, cs3.core.d.val());
     let last = y.narrow(1, 2 * m - 1, 1);
     let gate = activation::silu(cs3.in_proj_x.forward(x.clone()));
     let want = vals(cs3.norm.forward(x + cs3.out_proj.forward(gate * last)));
@@ -163,12 +219,17 @@ fn cs3_ignores_text_and_token_padding() {
 
 #[test]
 fn branches_and_whole_step_ignore_padding() {
-    let cfg = NavModelConfig { og_head: true, ..NavModelConfig::tiny() };
+    let cfg = NavModelConfig {
+        og_head: true,
+        ..NavModelConfig::tiny()
+    };
     let model = cfg.init(&dev());
     let (text, steps) = toy_episode(&cfg, 7, 6, 2, 1);
     let (text2, steps2) = toy_episode(&cfg, 5, 5, 1, 2);
 
-    let run = |text: &TextBatch, steps: &[(PanoBatch, MapBatch)]| -> Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> {
+    let run = |text: &TextBatch,
+               steps: &[(PanoBatch, MapBatch)]|
+     -> Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> {
         let mut st = model.begin_episode(text, &dev()).unwrap();
         steps
             .iter()
@@ -182,7 +243,11 @@ fn branches_and_whole_step_ignore_padding() {
     let alone2 = run(&text2, &steps2);
     // Both episodes in one batch, everything padded further, garbage in the pads.
     let mut tb = TextBatch::concat(&[text.clone(), text2.clone()]).padded_to(10);
-    tb.ids.iter_mut().zip(&tb.mask.clone()).for_each(|(id, m)| if !m { *id = 3 });
+    tb.ids.iter_mut().zip(&tb.mask.clone()).for_each(|(id, m)| {
+        if !m {
+            *id = 3
+        }
+    });
     let mut st = model.begin_episode(&tb, &dev()).unwrap();
     for (k, ((p1, m1), (p2, m2))) in steps.iter().zip(&steps2).enumerate() {
         let mut p = PanoBatch::concat(&[p1.clone(), p2.clone()]).padded_to(11);
@@ -201,12 +266,18 @@ fn branches_and_whole_step_ignore_padding() {
         }
         let o = model.step(&mut st, &p, &m).unwrap();
         let (fused, local, objects) = (vals(o.fused), vals(o.local), vals(o.objects.unwrap()));
-        for (r, (alone, (pp, mm))) in [(&alone1[k], (p1, m1)), (&alone2[k], (p2, m2))].iter().enumerate() {
+        for (r, (alone, (pp, mm))) in [(&alone1[k], (p1, m1)), (&alone2[k], (p2, m2))]
+            .iter()
+            .enumerate()
+        {
             let (g, v) = (mm.tokens, pp.tokens);
             let df = max_diff(&alone.0, &fused[r * 8..r * 8 + g]);
             let dl = max_diff(&alone.1, &local[r * 12..r * 12 + v + 1]);
             let dobj = max_diff(&alone.2, &objects[r * 11..r * 11 + v]);
-            assert!(df < 1e-4 && dl < 1e-4 && dobj < 1e-4, "step {k} row {r}: fused {df}, local {dl}, objects {dobj}");
+            assert!(
+                df < 1e-4 && dl < 1e-4 && dobj < 1e-4,
+                "step {k} row {r}: fused {df}, local {dl}, objects {dobj}"
+            );
         }
     }
 }

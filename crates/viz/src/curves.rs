@@ -15,7 +15,9 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
 }
 
-const COLOURS: [&str; 6] = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b"];
+const COLOURS: [&str; 6] = [
+    "#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b",
+];
 const W: f64 = 640.0;
 const H: f64 = 400.0;
 const LEFT: f64 = 64.0;
@@ -30,7 +32,10 @@ pub fn smooth(points: &[(f64, f64)], k: usize) -> Vec<(f64, f64)> {
         .map(|i| {
             let lo = i.saturating_sub(k - 1);
             let w = &points[lo..=i];
-            (points[i].0, w.iter().map(|p| p.1).sum::<f64>() / w.len() as f64)
+            (
+                points[i].0,
+                w.iter().map(|p| p.1).sum::<f64>() / w.len() as f64,
+            )
         })
         .collect()
 }
@@ -58,48 +63,173 @@ pub fn chart_svg(title: &str, x_label: &str, y_label: &str, series: &[Series]) -
     let sx = |x: f64| LEFT + (x - x0) / (x1 - x0) * pw;
     let sy = |y: f64| TOP + ph - (y - y0) / (y1 - y0) * ph;
     let mut svg = Svg::new(W, H, "DejaVu Sans");
-    svg.element("rect", &[("x", "0".into()), ("y", "0".into()), ("width", num(W)), ("height", num(H)), ("fill", "white".into())], None);
-    svg.element("text", &[("x", num(W / 2.0)), ("y", "22".into()), ("text-anchor", "middle".into()), ("font-size", "15".into())], Some(title));
     svg.element(
         "rect",
-        &[("x", num(LEFT)), ("y", num(TOP)), ("width", num(pw)), ("height", num(ph)), ("fill", "none".into()), ("stroke", "#444".into())],
+        &[
+            ("x", "0".into()),
+            ("y", "0".into()),
+            ("width", num(W)),
+            ("height", num(H)),
+            ("fill", "white".into()),
+        ],
+        None,
+    );
+    svg.element(
+        "text",
+        &[
+            ("x", num(W / 2.0)),
+            ("y", "22".into()),
+            ("text-anchor", "middle".into()),
+            ("font-size", "15".into()),
+        ],
+        Some(title),
+    );
+    svg.element(
+        "rect",
+        &[
+            ("x", num(LEFT)),
+            ("y", num(TOP)),
+            ("width", num(pw)),
+            ("height", num(ph)),
+            ("fill", "none".into()),
+            ("stroke", "#444".into()),
+        ],
         None,
     );
     for k in 0..=4 {
         let f = k as f64 / 4.0;
         let (xv, yv) = (x0 + f * (x1 - x0), y0 + f * (y1 - y0));
         let grid = |x1: f64, y1: f64, x2: f64, y2: f64| {
-            [("x1", num(x1)), ("y1", num(y1)), ("x2", num(x2)), ("y2", num(y2)), ("stroke", "#ddd".into())]
+            [
+                ("x1", num(x1)),
+                ("y1", num(y1)),
+                ("x2", num(x2)),
+                ("y2", num(y2)),
+                ("stroke", "#ddd".into()),
+            ]
         };
         svg.element("line", &grid(sx(xv), TOP, sx(xv), TOP + ph), None);
         svg.element("line", &grid(LEFT, sy(yv), LEFT + pw, sy(yv)), None);
-        let fmt = |v: f64| if v.abs() >= 100.0 { format!("{v:.0}") } else { format!("{v:.3}").trim_end_matches('0').trim_end_matches('.').to_string() };
-        svg.element("text", &[("x", num(sx(xv))), ("y", num(TOP + ph + 16.0)), ("text-anchor", "middle".into()), ("font-size", "11".into())], Some(&fmt(xv)));
-        svg.element("text", &[("x", num(LEFT - 6.0)), ("y", num(sy(yv) + 4.0)), ("text-anchor", "end".into()), ("font-size", "11".into())], Some(&fmt(yv)));
+        let fmt = |v: f64| {
+            if v.abs() >= 100.0 {
+                format!("{v:.0}")
+            } else {
+                format!("{v:.3}")
+                    .trim_end_matches('0')
+                    .trim_end_matches('.')
+                    .to_string()
+            }
+        };
+        svg.element(
+            "text",
+            &[
+                ("x", num(sx(xv))),
+                ("y", num(TOP + ph + 16.0)),
+                ("text-anchor", "middle".into()),
+                ("font-size", "11".into()),
+            ],
+            Some(&fmt(xv)),
+        );
+        svg.element(
+            "text",
+            &[
+                ("x", num(LEFT - 6.0)),
+                ("y", num(sy(yv) + 4.0)),
+                ("text-anchor", "end".into()),
+                ("font-size", "11".into()),
+            ],
+            Some(&fmt(yv)),
+        );
     }
-    svg.element("text", &[("x", num(LEFT + pw / 2.0)), ("y", num(H - 10.0)), ("text-anchor", "middle".into()), ("font-size", "12".into())], Some(x_label));
     svg.element(
         "text",
-        &[("x", "16".into()), ("y", num(TOP + ph / 2.0)), ("text-anchor", "middle".into()), ("font-size", "12".into()), ("transform", format!("rotate(-90 16 {})", num(TOP + ph / 2.0)))],
+        &[
+            ("x", num(LEFT + pw / 2.0)),
+            ("y", num(H - 10.0)),
+            ("text-anchor", "middle".into()),
+            ("font-size", "12".into()),
+        ],
+        Some(x_label),
+    );
+    svg.element(
+        "text",
+        &[
+            ("x", "16".into()),
+            ("y", num(TOP + ph / 2.0)),
+            ("text-anchor", "middle".into()),
+            ("font-size", "12".into()),
+            (
+                "transform",
+                format!("rotate(-90 16 {})", num(TOP + ph / 2.0)),
+            ),
+        ],
         Some(y_label),
     );
     for (i, s) in series.iter().enumerate() {
         let c = COLOURS[i % COLOURS.len()];
-        let pts: Vec<(f64, f64)> = s.points.iter().filter(|p| p.1.is_finite()).map(|&(x, y)| (sx(x), sy(y))).collect();
+        let pts: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .filter(|p| p.1.is_finite())
+            .map(|&(x, y)| (sx(x), sy(y)))
+            .collect();
         if pts.len() == 1 {
-            svg.element("circle", &[("cx", num(pts[0].0)), ("cy", num(pts[0].1)), ("r", "3".into()), ("fill", c.into())], None);
+            svg.element(
+                "circle",
+                &[
+                    ("cx", num(pts[0].0)),
+                    ("cy", num(pts[0].1)),
+                    ("r", "3".into()),
+                    ("fill", c.into()),
+                ],
+                None,
+            );
         } else {
-            svg.element("polyline", &[("points", points(&pts)), ("fill", "none".into()), ("stroke", c.into()), ("stroke-width", "1.8".into())], None);
+            svg.element(
+                "polyline",
+                &[
+                    ("points", points(&pts)),
+                    ("fill", "none".into()),
+                    ("stroke", c.into()),
+                    ("stroke-width", "1.8".into()),
+                ],
+                None,
+            );
         }
         let ly = TOP + 14.0 + 18.0 * i as f64;
-        svg.element("line", &[("x1", num(W - RIGHT + 12.0)), ("y1", num(ly - 4.0)), ("x2", num(W - RIGHT + 32.0)), ("y2", num(ly - 4.0)), ("stroke", c.into()), ("stroke-width", "2".into())], None);
-        svg.element("text", &[("x", num(W - RIGHT + 38.0)), ("y", num(ly)), ("font-size", "11".into())], Some(&s.name));
+        svg.element(
+            "line",
+            &[
+                ("x1", num(W - RIGHT + 12.0)),
+                ("y1", num(ly - 4.0)),
+                ("x2", num(W - RIGHT + 32.0)),
+                ("y2", num(ly - 4.0)),
+                ("stroke", c.into()),
+                ("stroke-width", "2".into()),
+            ],
+            None,
+        );
+        svg.element(
+            "text",
+            &[
+                ("x", num(W - RIGHT + 38.0)),
+                ("y", num(ly)),
+                ("font-size", "11".into()),
+            ],
+            Some(&s.name),
+        );
     }
     svg.finish()
 }
 
 /// Writes the chart to `path` (.png or .svg), atomically.
-pub fn save_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Series]) -> Result<()> {
+pub fn save_chart(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> Result<()> {
     let svg = chart_svg(title, x_label, y_label, series);
     let bytes = match Format::from_path(path)? {
         Format::Svg => svg.into_bytes(),

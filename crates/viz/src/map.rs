@@ -670,16 +670,8 @@ fn draw_panel(svg: &mut Svg, scene: &EpisodeScene, lay: &MapLayout, panel: &Pane
         }
     }
 
-    for g in scene.goal_nodes() {
-        if on(g) {
-            star(svg, at(g), 11.0);
-        }
-    }
-    let start = scene.predicted.first().or(scene.truth.first()).copied();
-    if let Some(s) = start.filter(|&s| on(s)) {
-        start_marker(svg, at(s));
-    }
-    // Where the agent stopped: a solid square in its colour.
+    // Where the agent stopped: a solid square in its colour,
+    // under the goal star so a success shows both.
     if let Some(&stop) = scene.predicted.last().filter(|&&s| on(s)) {
         let (x, y) = at(stop);
         svg.element(
@@ -696,6 +688,15 @@ fn draw_panel(svg: &mut Svg, scene: &EpisodeScene, lay: &MapLayout, panel: &Pane
             ],
             None,
         );
+    }
+    for g in scene.goal_nodes() {
+        if on(g) {
+            star(svg, at(g), 11.0);
+        }
+    }
+    let start = scene.predicted.first().or(scene.truth.first()).copied();
+    if let Some(s) = start.filter(|&s| on(s)) {
+        start_marker(svg, at(s));
     }
 
     // Step numbers, one label per viewpoint listing every visit ("2,5").

@@ -53,6 +53,9 @@ pub struct Row {
     pub scores: ItemScores,
 }
 
+/// A breakdown row: its label and which episodes belong to it.
+type Bucket = (String, Box<dyn Fn(&Row) -> bool>);
+
 /// The metric columns of a task: (name, value of a set of rows).
 type Column = (&'static str, fn(&[Row]) -> f64);
 
@@ -229,7 +232,7 @@ pub fn write_report(
 
     // Breakdowns.
     let labels = length_labels(task);
-    let by_words: Vec<(String, Box<dyn Fn(&Row) -> bool>)> = (0..3)
+    let by_words: Vec<Bucket> = (0..3)
         .map(|b| {
             (
                 labels[b].clone(),
@@ -244,7 +247,7 @@ pub fn write_report(
         .collect();
     hops.sort_unstable();
     hops.dedup();
-    let by_hops: Vec<(String, Box<dyn Fn(&Row) -> bool>)> = hops
+    let by_hops: Vec<Bucket> = hops
         .iter()
         .map(|&n| {
             (
@@ -275,15 +278,22 @@ pub fn write_report(
     // Gallery of the first prediction file.
     let (_, rows) = &reports[0];
     let order = rank(rows);
-    let k = opts.gallery.min(rows.len().div_ceil(2));
-    let best: Vec<usize> = order.iter().take(k).copied().collect();
-    let worst: Vec<usize> = order
-        .iter()
-        .rev()
-        .filter(|i| !best.contains(i))
-        .take(k)
-        .copied()
-        .collect();
+    // One picture per annotated path: the three instructions of a path
+    // usually score alike and would fill the gallery with one map.
+    let path_of = |i: usize| {
+        src.gt
+            .items
+            .get(&rows[i].instr_id)
+            .map(|g| (g.scan.clone(), g.path.clone()))
+    };
+    let mut used = std::collections::HashSet::new();
+    let mut pick = |it: &mut dyn Iterator<Item = usize>| -> Vec<usize> {
+        it.filter(|&i| used.insert(path_of(i)))
+            .take(opts.gallery)
+            .collect()
+    };
+    let best = pick(&mut order.iter().copied().take(rows.len().div_ceil(2)));
+    let worst = pick(&mut order.iter().rev().copied().take(rows.len() / 2));
     let mut maps = Vec::new();
     for (title, list) in [("Best episodes", &best), ("Worst episodes", &worst)] {
         if list.is_empty() {
@@ -311,9 +321,9 @@ pub fn write_report(
                 .map(|(k, v)| format!("{k} {v}"))
                 .collect::<Vec<_>>()
                 .join(" · ");
-            let _ = write!(
+            let _ = writeln!(
                 h,
-                "<figure><a href=\"{n}\"><img src=\"{n}\" alt=\"map of episode {id}\" loading=\"lazy\"></a><figcaption><b>{id}</b> {ok} — {c}</figcaption></figure>\n",
+                "<figure><a href=\"{n}\"><img src=\"{n}\" alt=\"map of episode {id}\" loading=\"lazy\"></a><figcaption><b>{id}</b> {ok} — {c}</figcaption></figure>",
                 n = escape(&name),
                 id = escape(&row.instr_id),
                 ok = if ep.scene.success == Some(true) { "<span class=\"ok\">success</span>" } else { "<span class=\"bad\">failure</span>" },
@@ -333,12 +343,11 @@ pub fn write_report(
     })
 }
 
-#[allow(clippy::type_complexity)]
 fn breakdown(
     h: &mut String,
     title: &str,
     what: &str,
-    buckets: &[(String, Box<dyn Fn(&Row) -> bool>)],
+    buckets: &[Bucket],
     runs: &[Run],
     reports: &[(ScoreReport, Vec<Row>)],
     cols: &[Column],

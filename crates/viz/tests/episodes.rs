@@ -278,6 +278,15 @@ fn report_scores_buckets_and_gallery() {
     .unwrap();
     assert_eq!(summary.scored, vec![204, 2]);
     assert_eq!(summary.maps.len(), 4);
+    // One map per annotated path (R2R ids are "<path_id>_<j>").
+    let mut paths: Vec<&str> = summary
+        .maps
+        .iter()
+        .map(|m| m.trim_start_matches("maps/").split('_').next().unwrap())
+        .collect();
+    paths.sort();
+    paths.dedup();
+    assert_eq!(paths.len(), 4, "{:?}", summary.maps);
     for m in &summary.maps {
         let png = std::fs::read(out.join(m)).unwrap();
         let pix = resvg::tiny_skia::Pixmap::decode_png(&png).unwrap();

@@ -16,8 +16,16 @@ use vln::metrics::score::score_predictions;
 use vln::preds::read_predictions;
 
 fn data() -> PathBuf {
-    let p = std::env::var_os("COSMO_DATA").map(PathBuf::from).unwrap_or_else(|| "../shared/data".into());
-    if p.is_relative() { PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").join(p) } else { p }
+    let p = std::env::var_os("COSMO_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| "../shared/data".into());
+    if p.is_relative() {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../..")
+            .join(p)
+    } else {
+        p
+    }
 }
 
 fn median(mut f: impl FnMut() -> usize, reps: usize) -> (Duration, usize) {
@@ -40,19 +48,53 @@ fn main() {
     for s in &scans {
         conn.scan(s).unwrap();
     }
-    println!("load + all-pairs shortest paths, {} scans (1 thread): {:.1} ms", scans.len(), t.elapsed().as_secs_f64() * 1e3);
+    println!(
+        "load + all-pairs shortest paths, {} scans (1 thread): {:.1} ms",
+        scans.len(),
+        t.elapsed().as_secs_f64() * 1e3
+    );
     let graphs: Vec<_> = scans.iter().map(|s| conn.scan(s).unwrap()).collect();
 
-    let (dt, n) = median(|| graphs.iter().map(|g| (0..g.len()).map(|i| compute_candidates(g, i).len()).sum::<usize>()).sum(), 11);
+    let (dt, n) = median(
+        || {
+            graphs
+                .iter()
+                .map(|g| {
+                    (0..g.len())
+                        .map(|i| compute_candidates(g, i).len())
+                        .sum::<usize>()
+                })
+                .sum()
+        },
+        11,
+    );
     let vps: usize = graphs.iter().map(|g| g.len()).sum();
-    println!("candidates for all {vps} viewpoints ({n} candidates): {:.2} ms median of 11", dt.as_secs_f64() * 1e3);
+    println!(
+        "candidates for all {vps} viewpoints ({n} candidates): {:.2} ms median of 11",
+        dt.as_secs_f64() * 1e3
+    );
 
     let gt = GroundTruth::load(Task::R2r, &root.join("R2R/R2R_val_unseen.json")).unwrap();
     let t = Instant::now();
     let preds = read_predictions(&root.join("R2R/val_unseen_shortest_agent.json")).unwrap();
-    println!("parse {} predictions: {:.1} ms", preds.len(), t.elapsed().as_secs_f64() * 1e3);
-    let (dt, n) = median(|| score_predictions(&gt, &conn, None, &preds).unwrap().items.len(), 21);
-    println!("score {n} R2R val_unseen predictions (graphs loaded): {:.2} ms median of 21", dt.as_secs_f64() * 1e3);
+    println!(
+        "parse {} predictions: {:.1} ms",
+        preds.len(),
+        t.elapsed().as_secs_f64() * 1e3
+    );
+    let (dt, n) = median(
+        || {
+            score_predictions(&gt, &conn, None, &preds)
+                .unwrap()
+                .items
+                .len()
+        },
+        21,
+    );
+    println!(
+        "score {n} R2R val_unseen predictions (graphs loaded): {:.2} ms median of 21",
+        dt.as_secs_f64() * 1e3
+    );
 
     let mut ids: Vec<&String> = gt.items.keys().collect();
     ids.sort();
@@ -62,10 +104,20 @@ fn main() {
         .take(64)
         .map(|id| {
             let g = &gt.items[*id];
-            EpisodeSpec { instr_id: (*id).clone(), scan: g.scan.clone(), start: g.path[0].clone(), heading: 0.0, path: g.path.clone(), goals: vec![g.path.last().unwrap().clone()] }
+            EpisodeSpec {
+                instr_id: (*id).clone(),
+                scan: g.scan.clone(),
+                start: g.path[0].clone(),
+                heading: 0.0,
+                path: g.path.clone(),
+                goals: vec![g.path.last().unwrap().clone()],
+            }
         })
         .collect();
-    for (name, policy) in [("expert", 0u8), ("explore (farthest-first ghost, runs to 15 actions)", 1)] {
+    for (name, policy) in [
+        ("expert", 0u8),
+        ("explore (farthest-first ghost, runs to 15 actions)", 1),
+    ] {
         let (dt, steps) = median(
             || {
                 let mut env = NavEnv::new(&conn, specs.clone()).unwrap();
@@ -78,7 +130,12 @@ fn main() {
                             .iter()
                             .map(|e| {
                                 let m = e.map();
-                                m.ghosts().max_by(|&a, &b| m.distance(m.current(), a).total_cmp(&m.distance(m.current(), b))).map_or(Action::Stop, Action::MoveTo)
+                                m.ghosts()
+                                    .max_by(|&a, &b| {
+                                        m.distance(m.current(), a)
+                                            .total_cmp(&m.distance(m.current(), b))
+                                    })
+                                    .map_or(Action::Stop, Action::MoveTo)
                             })
                             .collect(),
                     };

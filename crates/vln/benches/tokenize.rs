@@ -16,16 +16,29 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() {
-    let data = PathBuf::from(std::env::var("COSMO_DATA").unwrap_or_else(|_| "../shared/data".into()));
-    let data = if data.is_relative() { PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").join(data) } else { data };
+    let data =
+        PathBuf::from(std::env::var("COSMO_DATA").unwrap_or_else(|_| "../shared/data".into()));
+    let data = if data.is_relative() {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../..")
+            .join(data)
+    } else {
+        data
+    };
     let tok = InstrTokenizer::from_vocab(data.join("bert/vocab.txt")).expect("vocab.txt");
     println!("rayon threads: {}", rayon::current_num_threads());
-    println!("{:<20} {:>8} {:>12} {:>12} {:>8}", "split", "instrs", "seq ms", "batch ms", "ratio");
+    println!(
+        "{:<20} {:>8} {:>12} {:>12} {:>8}",
+        "split", "instrs", "seq ms", "batch ms", "ratio"
+    );
     for (task, name) in [(Task::R2r, "R2R"), (Task::Reverie, "REVERIE")] {
         for split in SPLITS {
             let file = annotation_file(&data, task, split).expect("annotation file");
             let eps = load_episodes(task, &file).expect("episodes");
-            let texts: Vec<&str> = eps.iter().flat_map(|e| e.instructions.iter().map(String::as_str)).collect();
+            let texts: Vec<&str> = eps
+                .iter()
+                .flat_map(|e| e.instructions.iter().map(String::as_str))
+                .collect();
             let (mut seq, mut par) = (Vec::new(), Vec::new());
             for _ in 0..5 {
                 let t = Instant::now();
@@ -37,7 +50,14 @@ fn main() {
                 assert_eq!(n, m);
             }
             let (s, p) = (median(seq), median(par));
-            println!("{:<20} {:>8} {:>12.1} {:>12.1} {:>8.2}", format!("{name}_{split}"), texts.len(), s, p, s / p);
+            println!(
+                "{:<20} {:>8} {:>12.1} {:>12.1} {:>8.2}",
+                format!("{name}_{split}"),
+                texts.len(),
+                s,
+                p,
+                s / p
+            );
         }
     }
 }

@@ -106,27 +106,49 @@ pub fn parse_episodes(task: Task, file: &Path, text: &str) -> Result<Vec<Episode
                 Task::Reverie => ("id", r.id.as_ref().and_then(id_text)),
             };
             let base_id = base.ok_or_else(|| {
-                Error::invalid(file, format!("item #{k} field {field}"), "expected a string or number id")
+                Error::invalid(
+                    file,
+                    format!("item #{k} field {field}"),
+                    "expected a string or number id",
+                )
             })?;
             if !seen.insert(base_id.clone()) {
-                return Err(Error::invalid(file, format!("{field} {base_id}"), "duplicate id"));
+                return Err(Error::invalid(
+                    file,
+                    format!("{field} {base_id}"),
+                    "duplicate id",
+                ));
             }
             let at = |f: &str| format!("{field} {base_id} field {f}");
             if r.path.is_empty() {
-                return Err(Error::invalid(file, at("path"), "expected at least one viewpoint"));
+                return Err(Error::invalid(
+                    file,
+                    at("path"),
+                    "expected at least one viewpoint",
+                ));
             }
-            let heading = r.heading.ok_or_else(|| Error::invalid(file, at("heading"), "expected a number (radians)"))?;
+            let heading = r.heading.ok_or_else(|| {
+                Error::invalid(file, at("heading"), "expected a number (radians)")
+            })?;
             let instructions = r.instructions.unwrap_or_default();
             if let Some(enc) = &r.instr_encodings {
                 if !instructions.is_empty() && enc.len() != instructions.len() {
                     return Err(Error::invalid(
                         file,
                         at("instr_encodings"),
-                        format!("{} encodings for {} instructions", enc.len(), instructions.len()),
+                        format!(
+                            "{} encodings for {} instructions",
+                            enc.len(),
+                            instructions.len()
+                        ),
                     ));
                 }
             } else if instructions.is_empty() {
-                return Err(Error::invalid(file, at("instructions"), "expected a non-empty list of instructions"));
+                return Err(Error::invalid(
+                    file,
+                    at("instructions"),
+                    "expected a non-empty list of instructions",
+                ));
             }
             Ok(Episode {
                 base_id,
@@ -145,7 +167,9 @@ pub fn parse_episodes(task: Task, file: &Path, text: &str) -> Result<Vec<Episode
 
 impl Episode {
     pub fn num_instructions(&self) -> usize {
-        self.encodings.as_ref().map_or(self.instructions.len(), Vec::len)
+        self.encodings
+            .as_ref()
+            .map_or(self.instructions.len(), Vec::len)
     }
 }
 
@@ -168,7 +192,11 @@ pub fn instr_items(
         (true, _) => Vec::new(),
         (false, Some(t)) => t.encode_batch(&texts)?,
         (false, None) => {
-            return Err(Error::invalid(file, "instr_encodings", "file has no encodings and no tokenizer was given"))
+            return Err(Error::invalid(
+                file,
+                "instr_encodings",
+                "file has no encodings and no tokenizer was given",
+            ))
         }
     }
     .into_iter();
@@ -176,7 +204,10 @@ pub fn instr_items(
     let mut out = Vec::with_capacity(episodes.iter().map(Episode::num_instructions).sum());
     for e in episodes {
         let goals = match (&e.obj_id, obj2vps) {
-            (Some(o), Some(m)) => m.goals(&e.scan, o).map(<[String]>::to_vec).unwrap_or_default(),
+            (Some(o), Some(m)) => m
+                .goals(&e.scan, o)
+                .map(<[String]>::to_vec)
+                .unwrap_or_default(),
             _ => vec![e.path.last().expect("non-empty path").clone()],
         };
         for j in 0..e.num_instructions() {
@@ -215,10 +246,13 @@ fn truncate(mut ids: Vec<u32>, max_len: usize) -> Vec<u32> {
 /// `REVERIE/REVERIE_<split>.json`, else `_enc`.
 pub fn annotation_file(dir: &Path, task: Task, split: &str) -> Option<PathBuf> {
     let name = task_dir(task);
-    [format!("{name}_{split}.json"), format!("{name}_{split}_enc.json")]
-        .into_iter()
-        .map(|f| dir.join(name).join(f))
-        .find(|p| p.is_file())
+    [
+        format!("{name}_{split}.json"),
+        format!("{name}_{split}_enc.json"),
+    ]
+    .into_iter()
+    .map(|f| dir.join(name).join(f))
+    .find(|p| p.is_file())
 }
 
 pub fn task_dir(task: Task) -> &'static str {
@@ -265,5 +299,11 @@ pub fn load_split(
     })?;
     let episodes = load_episodes(task, &file)?;
     let items = instr_items(&episodes, tok, obj2vps, &file)?;
-    Ok(SplitData { task, split: split.to_string(), file, episodes, items })
+    Ok(SplitData {
+        task,
+        split: split.to_string(),
+        file,
+        episodes,
+        items,
+    })
 }

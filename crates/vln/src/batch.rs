@@ -39,7 +39,12 @@ pub fn text_batch(encodings: &[&[u32]], pad_id: u32) -> TextBatch {
             mask.push(k < e.len());
         }
     }
-    TextBatch { batch: encodings.len(), len, ids, mask }
+    TextBatch {
+        batch: encodings.len(),
+        len,
+        ids,
+        mask,
+    }
 }
 
 /// One agent's panorama tokens, unpadded.
@@ -70,7 +75,11 @@ impl PanoTokens {
 }
 
 /// DUET's panorama token layout for one observation.
-pub fn pano_tokens(obs: &Observation<'_>, views: &ViewFeatures, objects: Option<&ObjectFeatures>) -> PanoTokens {
+pub fn pano_tokens(
+    obs: &Observation<'_>,
+    views: &ViewFeatures,
+    objects: Option<&ObjectFeatures>,
+) -> PanoTokens {
     let (h0, e0) = (obs.heading, obs.elevation);
     let mut t = PanoTokens {
         feats: Vec::new(),
@@ -90,7 +99,14 @@ pub fn pano_tokens(obs: &Observation<'_>, views: &ViewFeatures, objects: Option<
     for c in obs.candidates {
         used[c.view_index] = true;
         let a = relative_angle_feature(c.heading, c.elevation, h0, e0);
-        push(&mut t, views.view(c.view_index), a, [1.0; 3], NAV_CANDIDATE, c.view_index as i64);
+        push(
+            &mut t,
+            views.view(c.view_index),
+            a,
+            [1.0; 3],
+            NAV_CANDIDATE,
+            c.view_index as i64,
+        );
         t.cand_vps.push(c.viewpoint);
     }
     for ix in (0..NUM_VIEWS).filter(|&ix| !used[ix]) {
@@ -102,7 +118,14 @@ pub fn pano_tokens(obs: &Observation<'_>, views: &ViewFeatures, objects: Option<
             let [hd, el] = o.directions[i];
             let [w, h] = o.sizes[i];
             let a = relative_angle_feature(hd as f64, el as f64, h0, e0);
-            push(&mut t, o.object(i), a, [h / IMG_H, w / IMG_W, h * w / (IMG_H * IMG_W)], NAV_OBJECT, -1);
+            push(
+                &mut t,
+                o.object(i),
+                a,
+                [h / IMG_H, w / IMG_W, h * w / (IMG_H * IMG_W)],
+                NAV_OBJECT,
+                -1,
+            );
             t.obj_ids.push(o.obj_ids[i].clone());
         }
     }
@@ -148,7 +171,9 @@ pub fn pano_batch(rows: &[PanoTokens]) -> PanoBatch {
         }
         out.nav_types[r * n..r * n + k].copy_from_slice(&t.nav_types);
         out.view_ix[r * n..r * n + k].copy_from_slice(&t.view_ix);
-        out.mask[r * n..r * n + k].iter_mut().for_each(|m| *m = true);
+        out.mask[r * n..r * n + k]
+            .iter_mut()
+            .for_each(|m| *m = true);
         out.cand_vps.push(t.cand_vps.clone());
         out.obj_ids.push(t.obj_ids.clone());
     }
@@ -235,7 +260,13 @@ pub fn epoch_order(n: usize, seed: u64, epoch: u64) -> Vec<usize> {
 
 /// The item indices of each batch of an epoch, in order. The last batch is
 /// shorter unless `drop_last`.
-pub fn epoch_batches(n: usize, batch: usize, seed: u64, epoch: u64, drop_last: bool) -> Vec<Vec<usize>> {
+pub fn epoch_batches(
+    n: usize,
+    batch: usize,
+    seed: u64,
+    epoch: u64,
+    drop_last: bool,
+) -> Vec<Vec<usize>> {
     assert!(batch > 0, "batch size must be positive");
     epoch_order(n, seed, epoch)
         .chunks(batch)

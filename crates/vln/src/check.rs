@@ -35,7 +35,9 @@ use std::collections::{BTreeMap, BTreeSet, HashSet};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use crate::annotations::{annotation_file, bbox_source, load_episodes, task_dir, Episode, Obj2Vps, Task, SPLITS};
+use crate::annotations::{
+    annotation_file, bbox_source, load_episodes, task_dir, Episode, Obj2Vps, Task, SPLITS,
+};
 use crate::features::{feature_key, ObjectFeatureStore, ViewFeatureStore};
 use crate::graph::Connectivity;
 use crate::tokenizer::InstrTokenizer;
@@ -43,10 +45,16 @@ use crate::tokenizer::InstrTokenizer;
 /// View-feature file names looked for under `DIR/features/`, in order.
 pub const VIEW_FILES: [&str; 2] = ["views.hdf5", "pth_vit_base_patch16_224_imagenet.hdf5"];
 /// Object-feature file names looked for under `DIR/features/`, in order.
-pub const OBJECT_FILES: [&str; 2] = ["objects.hdf5", "obj.avg.top3.min80_vit_base_patch16_224_imagenet.hdf5"];
+pub const OBJECT_FILES: [&str; 2] = [
+    "objects.hdf5",
+    "obj.avg.top3.min80_vit_base_patch16_224_imagenet.hdf5",
+];
 
 fn first_file(dir: &Path, names: &[&str]) -> Option<PathBuf> {
-    names.iter().map(|n| dir.join("features").join(n)).find(|p| p.is_file())
+    names
+        .iter()
+        .map(|n| dir.join("features").join(n))
+        .find(|p| p.is_file())
 }
 
 /// The view-feature file of a dataset folder, if any.
@@ -61,7 +69,12 @@ pub fn object_feature_file(dir: &Path) -> Option<PathBuf> {
 
 /// The connectivity directory of a dataset folder, if any.
 pub fn connectivity_dir(dir: &Path) -> Option<PathBuf> {
-    [dir.join("connectivity"), dir.join("matterport").join("connectivity")].into_iter().find(|p| p.is_dir())
+    [
+        dir.join("connectivity"),
+        dir.join("matterport").join("connectivity"),
+    ]
+    .into_iter()
+    .find(|p| p.is_dir())
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -93,7 +106,12 @@ pub struct CheckOptions {
 
 impl CheckOptions {
     pub fn new(task: Task) -> Self {
-        CheckOptions { task, splits: SPLITS.iter().map(|s| s.to_string()).collect(), vocab: None, decode: 50 }
+        CheckOptions {
+            task,
+            splits: SPLITS.iter().map(|s| s.to_string()).collect(),
+            vocab: None,
+            decode: 50,
+        }
     }
 }
 
@@ -106,11 +124,17 @@ pub struct CheckReport {
 
 impl CheckReport {
     pub fn errors(&self) -> usize {
-        self.findings.iter().filter(|f| f.level == Level::Error).count()
+        self.findings
+            .iter()
+            .filter(|f| f.level == Level::Error)
+            .count()
     }
 
     pub fn warnings(&self) -> usize {
-        self.findings.iter().filter(|f| f.level == Level::Warning).count()
+        self.findings
+            .iter()
+            .filter(|f| f.level == Level::Warning)
+            .count()
     }
 
     /// True when nothing a run needs is missing or broken.
@@ -120,11 +144,18 @@ impl CheckReport {
 
     /// Findings about `area` (a file or folder name, matched as a suffix).
     pub fn about(&self, area: &str) -> Vec<&Finding> {
-        self.findings.iter().filter(|f| f.area.ends_with(area)).collect()
+        self.findings
+            .iter()
+            .filter(|f| f.area.ends_with(area))
+            .collect()
     }
 
     pub fn render(&self) -> String {
-        let mut s = format!("dataset check ({}) of {}\n", task_dir(self.task), self.dir.display());
+        let mut s = format!(
+            "dataset check ({}) of {}\n",
+            task_dir(self.task),
+            self.dir.display()
+        );
         for f in &self.findings {
             let tag = match f.level {
                 Level::Ok => "ok   ",
@@ -133,7 +164,12 @@ impl CheckReport {
             };
             let _ = writeln!(s, "  {tag} {}: {}", f.area, f.msg);
         }
-        let _ = writeln!(s, "{} error(s), {} warning(s)", self.errors(), self.warnings());
+        let _ = writeln!(
+            s,
+            "{} error(s), {} warning(s)",
+            self.errors(),
+            self.warnings()
+        );
         s
     }
 }
@@ -153,8 +189,16 @@ struct Checker {
 impl Checker {
     fn push(&mut self, level: Level, area: impl AsRef<Path>, msg: impl Into<String>) {
         let area = area.as_ref();
-        let area = area.strip_prefix(&self.dir).unwrap_or(area).display().to_string();
-        self.findings.push(Finding { level, area, msg: msg.into() });
+        let area = area
+            .strip_prefix(&self.dir)
+            .unwrap_or(area)
+            .display()
+            .to_string();
+        self.findings.push(Finding {
+            level,
+            area,
+            msg: msg.into(),
+        });
     }
 }
 
@@ -162,10 +206,17 @@ impl Checker {
 /// connectivity, features and (REVERIE) BBoxes. Never fails: every problem
 /// becomes a finding, so one run lists everything that is missing.
 pub fn check_dataset(dir: &Path, opts: &CheckOptions) -> CheckReport {
-    let mut c = Checker { dir: dir.to_path_buf(), findings: Vec::new() };
+    let mut c = Checker {
+        dir: dir.to_path_buf(),
+        findings: Vec::new(),
+    };
     if !dir.is_dir() {
         c.push(Level::Error, dir, "not a directory");
-        return CheckReport { dir: dir.to_path_buf(), task: opts.task, findings: c.findings };
+        return CheckReport {
+            dir: dir.to_path_buf(),
+            task: opts.task,
+            findings: c.findings,
+        };
     }
     let conn = check_connectivity(&mut c, dir);
     let episodes = check_annotations(&mut c, dir, opts, conn.as_ref());
@@ -174,12 +225,20 @@ pub fn check_dataset(dir: &Path, opts: &CheckOptions) -> CheckReport {
     if opts.task == Task::Reverie {
         check_reverie(&mut c, dir, &episodes);
     }
-    CheckReport { dir: dir.to_path_buf(), task: opts.task, findings: c.findings }
+    CheckReport {
+        dir: dir.to_path_buf(),
+        task: opts.task,
+        findings: c.findings,
+    }
 }
 
 fn check_connectivity(c: &mut Checker, dir: &Path) -> Option<Connectivity> {
     let Some(cdir) = connectivity_dir(dir) else {
-        c.push(Level::Error, dir.join("connectivity"), "missing: no navigation graphs (<scan>_connectivity.json)");
+        c.push(
+            Level::Error,
+            dir.join("connectivity"),
+            "missing: no navigation graphs (<scan>_connectivity.json)",
+        );
         return None;
     };
     let conn = match Connectivity::new(&cdir) {
@@ -196,27 +255,49 @@ fn check_connectivity(c: &mut Checker, dir: &Path) -> Option<Connectivity> {
             let scans: BTreeSet<String> = text.split_whitespace().map(str::to_string).collect();
             let missing: BTreeSet<String> = scans.difference(&files).cloned().collect();
             if missing.is_empty() {
-                c.push(Level::Ok, &listed, format!("{} scans, all with a connectivity file", scans.len()));
+                c.push(
+                    Level::Ok,
+                    &listed,
+                    format!("{} scans, all with a connectivity file", scans.len()),
+                );
             } else {
                 c.push(
                     Level::Error,
                     &listed,
-                    format!("{} of {} listed scans have no connectivity file: {}", missing.len(), scans.len(), examples(&missing)),
+                    format!(
+                        "{} of {} listed scans have no connectivity file: {}",
+                        missing.len(),
+                        scans.len(),
+                        examples(&missing)
+                    ),
                 );
             }
         }
-        Err(_) => c.push(Level::Warning, &listed, format!("missing; {} connectivity files found", files.len())),
+        Err(_) => c.push(
+            Level::Warning,
+            &listed,
+            format!("missing; {} connectivity files found", files.len()),
+        ),
     }
     Some(conn)
 }
 
-fn check_annotations(c: &mut Checker, dir: &Path, opts: &CheckOptions, conn: Option<&Connectivity>) -> Vec<(String, Vec<Episode>)> {
+fn check_annotations(
+    c: &mut Checker,
+    dir: &Path,
+    opts: &CheckOptions,
+    conn: Option<&Connectivity>,
+) -> Vec<(String, Vec<Episode>)> {
     let name = task_dir(opts.task);
     let mut out = Vec::new();
     let mut need_tokens = false;
     for split in &opts.splits {
         let Some(file) = annotation_file(dir, opts.task, split) else {
-            c.push(Level::Warning, dir.join(name).join(format!("{name}_{split}.json")), "missing (split skipped)");
+            c.push(
+                Level::Warning,
+                dir.join(name).join(format!("{name}_{split}.json")),
+                "missing (split skipped)",
+            );
             continue;
         };
         let eps = match load_episodes(opts.task, &file) {
@@ -229,15 +310,27 @@ fn check_annotations(c: &mut Checker, dir: &Path, opts: &CheckOptions, conn: Opt
         let n_instr: usize = eps.iter().map(Episode::num_instructions).sum();
         let encoded = eps.iter().all(|e| e.encodings.is_some());
         need_tokens |= !encoded;
-        let form = if encoded { "with instr_encodings" } else { "raw text" };
-        c.push(Level::Ok, &file, format!("{} episodes, {n_instr} instructions ({form})", eps.len()));
+        let form = if encoded {
+            "with instr_encodings"
+        } else {
+            "raw text"
+        };
+        c.push(
+            Level::Ok,
+            &file,
+            format!("{} episodes, {n_instr} instructions ({form})", eps.len()),
+        );
         if let Some(conn) = conn {
             check_paths(c, &file, conn, &eps);
         }
         out.push((split.clone(), eps));
     }
     if out.is_empty() {
-        c.push(Level::Error, dir.join(name), format!("no {name} annotation file for splits {:?}", opts.splits));
+        c.push(
+            Level::Error,
+            dir.join(name),
+            format!("no {name} annotation file for splits {:?}", opts.splits),
+        );
     }
     match (&opts.vocab, need_tokens) {
         (Some(v), _) => match InstrTokenizer::from_file(v) {
@@ -285,22 +378,57 @@ fn check_paths(c: &mut Checker, file: &Path, conn: &Connectivity, eps: &[Episode
         }
     }
     if !bad_scans.is_empty() {
-        let first = bad_scans.iter().next().map(|(s, m)| format!("{s}: {m}")).unwrap_or_default();
-        c.push(Level::Error, file, format!("{} scans without a usable graph, e.g. {first}", bad_scans.len()));
+        let first = bad_scans
+            .iter()
+            .next()
+            .map(|(s, m)| format!("{s}: {m}"))
+            .unwrap_or_default();
+        c.push(
+            Level::Error,
+            file,
+            format!(
+                "{} scans without a usable graph, e.g. {first}",
+                bad_scans.len()
+            ),
+        );
     }
     if !unknown_vps.is_empty() {
-        c.push(Level::Error, file, format!("{} path viewpoints not in their scan's graph: {}", unknown_vps.len(), examples(&unknown_vps)));
+        c.push(
+            Level::Error,
+            file,
+            format!(
+                "{} path viewpoints not in their scan's graph: {}",
+                unknown_vps.len(),
+                examples(&unknown_vps)
+            ),
+        );
     }
     if !non_edges.is_empty() {
-        c.push(Level::Warning, file, format!("{} paths step between non-adjacent viewpoints: {}", non_edges.len(), examples(&non_edges)));
+        c.push(
+            Level::Warning,
+            file,
+            format!(
+                "{} paths step between non-adjacent viewpoints: {}",
+                non_edges.len(),
+                examples(&non_edges)
+            ),
+        );
     }
 }
 
 /// All (scan, viewpoint) nodes of the scans the annotations use: an agent
 /// can stand on any of them, so each needs view features.
-fn used_viewpoints(conn: Option<&Connectivity>, episodes: &[(String, Vec<Episode>)]) -> BTreeSet<(String, String)> {
-    let Some(conn) = conn else { return BTreeSet::new() };
-    let scans: BTreeSet<&str> = episodes.iter().flat_map(|(_, e)| e.iter().map(|e| e.scan.as_str())).collect();
+fn used_viewpoints(
+    conn: Option<&Connectivity>,
+    episodes: &[(String, Vec<Episode>)],
+) -> BTreeSet<(String, String)> {
+    let Some(conn) = conn else {
+        return BTreeSet::new();
+    };
+    let scans: BTreeSet<&str> = episodes
+        .iter()
+        .flat_map(|(_, e)| e.iter().map(|e| e.scan.as_str()))
+        .collect();
     let mut out = BTreeSet::new();
     for s in scans {
         if let Ok(g) = conn.scan(s) {
@@ -310,9 +438,18 @@ fn used_viewpoints(conn: Option<&Connectivity>, episodes: &[(String, Vec<Episode
     out
 }
 
-fn check_views(c: &mut Checker, dir: &Path, opts: &CheckOptions, used: &BTreeSet<(String, String)>) {
+fn check_views(
+    c: &mut Checker,
+    dir: &Path,
+    opts: &CheckOptions,
+    used: &BTreeSet<(String, String)>,
+) {
     let Some(file) = view_feature_file(dir) else {
-        c.push(Level::Error, dir.join("features").join(VIEW_FILES[0]), format!("missing (also looked for {})", VIEW_FILES[1]));
+        c.push(
+            Level::Error,
+            dir.join("features").join(VIEW_FILES[0]),
+            format!("missing (also looked for {})", VIEW_FILES[1]),
+        );
         return;
     };
     let store = match ViewFeatureStore::open_with_cache(&file, 0) {
@@ -322,16 +459,28 @@ fn check_views(c: &mut Checker, dir: &Path, opts: &CheckOptions, used: &BTreeSet
             return;
         }
     };
-    let missing: BTreeSet<String> =
-        used.iter().filter(|(s, v)| !store.contains(s, v)).map(|(s, v)| feature_key(s, v)).collect();
+    let missing: BTreeSet<String> = used
+        .iter()
+        .filter(|(s, v)| !store.contains(s, v))
+        .map(|(s, v)| feature_key(s, v))
+        .collect();
     if !missing.is_empty() {
         c.push(
             Level::Error,
             &file,
-            format!("{} of {} viewpoints of the annotated scans have no dataset: {}", missing.len(), used.len(), examples(&missing)),
+            format!(
+                "{} of {} viewpoints of the annotated scans have no dataset: {}",
+                missing.len(),
+                used.len(),
+                examples(&missing)
+            ),
         );
     }
-    let mut keys: Vec<String> = used.iter().map(|(s, v)| feature_key(s, v)).filter(|k| !missing.contains(k)).collect();
+    let mut keys: Vec<String> = used
+        .iter()
+        .map(|(s, v)| feature_key(s, v))
+        .filter(|k| !missing.contains(k))
+        .collect();
     if keys.is_empty() {
         keys = store.keys().map(str::to_string).collect();
         keys.sort();
@@ -345,7 +494,15 @@ fn check_views(c: &mut Checker, dir: &Path, opts: &CheckOptions, used: &BTreeSet
         }
     }
     if !bad.is_empty() {
-        c.push(Level::Error, &file, format!("{} of {decoded} decoded datasets are unusable, e.g. {}", bad.len(), bad[0]));
+        c.push(
+            Level::Error,
+            &file,
+            format!(
+                "{} of {decoded} decoded datasets are unusable, e.g. {}",
+                bad.len(),
+                bad[0]
+            ),
+        );
     }
     c.push(
         Level::Ok,
@@ -354,17 +511,28 @@ fn check_views(c: &mut Checker, dir: &Path, opts: &CheckOptions, used: &BTreeSet
             "{} datasets; {decoded} decoded, {} with ImageNet logits (MRC {})",
             store.len(),
             logits,
-            if logits == decoded && decoded > 0 { "possible" } else { "needs logits" }
+            if logits == decoded && decoded > 0 {
+                "possible"
+            } else {
+                "needs logits"
+            }
         ),
     );
 }
 
 fn check_reverie(c: &mut Checker, dir: &Path, episodes: &[(String, Vec<Episode>)]) {
     let Some(src) = bbox_source(dir) else {
-        c.push(Level::Error, dir.join("REVERIE").join("BBox"), "missing (and no REVERIE/BBoxes.json): goal viewpoints unknown");
+        c.push(
+            Level::Error,
+            dir.join("REVERIE").join("BBox"),
+            "missing (and no REVERIE/BBoxes.json): goal viewpoints unknown",
+        );
         return;
     };
-    let scans: HashSet<String> = episodes.iter().flat_map(|(_, e)| e.iter().map(|e| e.scan.clone())).collect();
+    let scans: HashSet<String> = episodes
+        .iter()
+        .flat_map(|(_, e)| e.iter().map(|e| e.scan.clone()))
+        .collect();
     let obj2vps = match Obj2Vps::load(&src, Some(&scans)) {
         Ok(m) => m,
         Err(e) => {
@@ -372,10 +540,21 @@ fn check_reverie(c: &mut Checker, dir: &Path, episodes: &[(String, Vec<Episode>)
             return;
         }
     };
-    c.push(Level::Ok, &src, format!("{} (scan, object) goal sets for the annotated scans", obj2vps.len()));
+    c.push(
+        Level::Ok,
+        &src,
+        format!(
+            "{} (scan, object) goal sets for the annotated scans",
+            obj2vps.len()
+        ),
+    );
     let objects = match object_feature_file(dir) {
         None => {
-            c.push(Level::Error, dir.join("features").join(OBJECT_FILES[0]), format!("missing (also looked for {})", OBJECT_FILES[1]));
+            c.push(
+                Level::Error,
+                dir.join("features").join(OBJECT_FILES[0]),
+                format!("missing (also looked for {})", OBJECT_FILES[1]),
+            );
             None
         }
         Some(f) => match ObjectFeatureStore::open_with(&f, usize::MAX, 4096) {
@@ -388,7 +567,12 @@ fn check_reverie(c: &mut Checker, dir: &Path, episodes: &[(String, Vec<Episode>)
     };
     for (split, eps) in episodes {
         let area = dir.join("REVERIE").join(format!("REVERIE_{split}.json"));
-        let (mut no_goal, mut end_off, mut not_in_feats, mut bad) = (BTreeSet::new(), BTreeSet::new(), BTreeSet::new(), Vec::new());
+        let (mut no_goal, mut end_off, mut not_in_feats, mut bad) = (
+            BTreeSet::new(),
+            BTreeSet::new(),
+            BTreeSet::new(),
+            Vec::new(),
+        );
         for e in eps {
             let Some(obj) = &e.obj_id else { continue };
             let goals = obj2vps.goals(&e.scan, obj).unwrap_or_default();
@@ -418,13 +602,25 @@ fn check_reverie(c: &mut Checker, dir: &Path, episodes: &[(String, Vec<Episode>)
             }
         }
         if !no_goal.is_empty() {
-            c.push(Level::Error, &area, format!("{} targets visible from no viewpoint in the BBoxes: {}", no_goal.len(), examples(&no_goal)));
+            c.push(
+                Level::Error,
+                &area,
+                format!(
+                    "{} targets visible from no viewpoint in the BBoxes: {}",
+                    no_goal.len(),
+                    examples(&no_goal)
+                ),
+            );
         }
         if !end_off.is_empty() {
             c.push(
                 Level::Warning,
                 &area,
-                format!("{} paths end where the BBoxes do not show the target: {}", end_off.len(), examples(&end_off)),
+                format!(
+                    "{} paths end where the BBoxes do not show the target: {}",
+                    end_off.len(),
+                    examples(&end_off)
+                ),
             );
         }
         if let Some(store) = &objects {
@@ -440,11 +636,19 @@ fn check_reverie(c: &mut Checker, dir: &Path, episodes: &[(String, Vec<Episode>)
                 );
             }
             if !bad.is_empty() {
-                c.push(Level::Error, store.path(), format!("{} unusable object datasets, e.g. {}", bad.len(), bad[0]));
+                c.push(
+                    Level::Error,
+                    store.path(),
+                    format!("{} unusable object datasets, e.g. {}", bad.len(), bad[0]),
+                );
             }
         }
     }
     if let Some(store) = &objects {
-        c.push(Level::Ok, store.path(), format!("{} viewpoints with objects", store.len()));
+        c.push(
+            Level::Ok,
+            store.path(),
+            format!("{} viewpoints with objects", store.len()),
+        );
     }
 }

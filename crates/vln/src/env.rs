@@ -79,14 +79,39 @@ impl Episode {
         let graph = conn.scan(&spec.scan)?;
         let idx = |vp: &str, field: &str| {
             graph.index_of(vp).ok_or_else(|| {
-                Error::invalid(conn.file_of(&spec.scan), format!("{} field {field}", spec.instr_id), format!("viewpoint {vp} is not an included viewpoint of scan {}", spec.scan))
+                Error::invalid(
+                    conn.file_of(&spec.scan),
+                    format!("{} field {field}", spec.instr_id),
+                    format!(
+                        "viewpoint {vp} is not an included viewpoint of scan {}",
+                        spec.scan
+                    ),
+                )
             })
         };
         let start = idx(&spec.start, "start")?;
-        let goals = spec.goals.iter().map(|g| idx(g, "goals")).collect::<Result<Vec<_>>>()?;
+        let goals = spec
+            .goals
+            .iter()
+            .map(|g| idx(g, "goals"))
+            .collect::<Result<Vec<_>>>()?;
         let map = TopoMap::new(graph.clone(), start);
-        let status = if map.has_ghosts() { Status::Running } else { Status::Exhausted };
-        Ok(Episode { heading: spec.heading, elevation: 0.0, trajectory: vec![(start, spec.heading, 0.0)], spec, graph, goals, map, actions: 0, status })
+        let status = if map.has_ghosts() {
+            Status::Running
+        } else {
+            Status::Exhausted
+        };
+        Ok(Episode {
+            heading: spec.heading,
+            elevation: 0.0,
+            trajectory: vec![(start, spec.heading, 0.0)],
+            spec,
+            graph,
+            goals,
+            map,
+            actions: 0,
+            status,
+        })
     }
 
     pub fn graph(&self) -> &Arc<ScanGraph> {
@@ -179,7 +204,11 @@ impl Episode {
             trajectory: self
                 .trajectory
                 .iter()
-                .map(|&(v, h, e)| TrajPoint { viewpoint: self.graph.id(v).to_string(), heading: Some(h), elevation: Some(e) })
+                .map(|&(v, h, e)| TrajPoint {
+                    viewpoint: self.graph.id(v).to_string(),
+                    heading: Some(h),
+                    elevation: Some(e),
+                })
                 .collect(),
             pred_obj_id,
         }
@@ -194,7 +223,10 @@ pub struct NavEnv {
 
 impl NavEnv {
     pub fn new(conn: &Connectivity, specs: Vec<EpisodeSpec>) -> Result<Self> {
-        let episodes = specs.into_iter().map(|s| Episode::new(conn, s)).collect::<Result<Vec<_>>>()?;
+        let episodes = specs
+            .into_iter()
+            .map(|s| Episode::new(conn, s))
+            .collect::<Result<Vec<_>>>()?;
         Ok(NavEnv { episodes })
     }
     pub fn len(&self) -> usize {
@@ -218,7 +250,15 @@ impl NavEnv {
     /// Applies one action per episode (ignored for finished ones).
     pub fn step(&mut self, actions: &[Action]) -> Result<()> {
         if actions.len() != self.episodes.len() {
-            return Err(Error::invalid("env", "actions", format!("expected {} actions, got {}", self.episodes.len(), actions.len())));
+            return Err(Error::invalid(
+                "env",
+                "actions",
+                format!(
+                    "expected {} actions, got {}",
+                    self.episodes.len(),
+                    actions.len()
+                ),
+            ));
         }
         for (e, &a) in self.episodes.iter_mut().zip(actions) {
             e.step(a)?;

@@ -15,7 +15,10 @@ pub enum Action {
 
 /// Distance from graph viewpoint `v` to the nearest goal.
 pub fn distance_to_goals(graph: &ScanGraph, v: usize, goals: &[usize]) -> f64 {
-    goals.iter().map(|&g| graph.distance(v, g)).fold(f64::INFINITY, f64::min)
+    goals
+        .iter()
+        .map(|&g| graph.distance(v, g))
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// The expert's action for the map's current state; ties go to the lowest

@@ -36,14 +36,22 @@ pub fn view_elevation(ix: usize) -> f64 {
 #[inline]
 pub fn wrap_2pi(a: f64) -> f64 {
     let r = a.rem_euclid(TAU);
-    if r >= TAU { 0.0 } else { r }
+    if r >= TAU {
+        0.0
+    } else {
+        r
+    }
 }
 
 /// Wraps an angle into (-pi, pi].
 #[inline]
 pub fn wrap_pi(a: f64) -> f64 {
     let r = wrap_2pi(a);
-    if r > PI { r - TAU } else { r }
+    if r > PI {
+        r - TAU
+    } else {
+        r
+    }
 }
 
 /// Absolute heading of a displacement (dx, dy), in [0, 2 pi).
@@ -68,19 +76,36 @@ pub fn direction(graph: &ScanGraph, from: usize, to: usize) -> (f64, f64) {
 /// The 4-d angle feature [sin h, cos h, sin e, cos e].
 #[inline]
 pub fn angle_feature(heading: f64, elevation: f64) -> [f32; 4] {
-    [heading.sin() as f32, heading.cos() as f32, elevation.sin() as f32, elevation.cos() as f32]
+    [
+        heading.sin() as f32,
+        heading.cos() as f32,
+        elevation.sin() as f32,
+        elevation.cos() as f32,
+    ]
 }
 
 /// Angle feature of (heading, elevation) relative to a base direction.
 #[inline]
-pub fn relative_angle_feature(heading: f64, elevation: f64, base_heading: f64, base_elevation: f64) -> [f32; 4] {
+pub fn relative_angle_feature(
+    heading: f64,
+    elevation: f64,
+    base_heading: f64,
+    base_elevation: f64,
+) -> [f32; 4] {
     angle_feature(heading - base_heading, elevation - base_elevation)
 }
 
 /// Angle features of the 36 views relative to a base direction (the first
 /// four entries of DESIGN §5's 7-d view location feature).
 pub fn view_angle_features(base_heading: f64, base_elevation: f64) -> [[f32; 4]; NUM_VIEWS] {
-    std::array::from_fn(|ix| relative_angle_feature(view_heading(ix), view_elevation(ix), base_heading, base_elevation))
+    std::array::from_fn(|ix| {
+        relative_angle_feature(
+            view_heading(ix),
+            view_elevation(ix),
+            base_heading,
+            base_elevation,
+        )
+    })
 }
 
 /// Index of the view closest to a heading at elevation 0 (the middle row),
@@ -117,7 +142,11 @@ pub fn compute_candidates(graph: &ScanGraph, i: usize) -> Vec<Candidate> {
             let q = graph.position(j);
             let (dx, dy, dz) = (q[0] - p[0], q[1] - p[1], q[2] - p[2]);
             let hyp = dx.hypot(dy);
-            let (tx, ty) = if hyp > 0.0 { (dx / hyp, dy / hyp) } else { (0.0, 1.0) };
+            let (tx, ty) = if hyp > 0.0 {
+                (dx / hyp, dy / hyp)
+            } else {
+                (0.0, 1.0)
+            };
             let elevation = dz.atan2(hyp);
             let mut best = (f64::INFINITY, 0usize);
             for ix in 0..NUM_VIEWS {

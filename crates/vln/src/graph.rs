@@ -62,7 +62,11 @@ struct RawViewpoint {
 impl ScanGraph {
     /// Builds a graph from nodes and undirected edges (index pairs); edge
     /// weights are the Euclidean distances between positions.
-    pub fn build(scan: impl Into<String>, nodes: Vec<NodeSpec>, edges: &[(usize, usize)]) -> Result<Self> {
+    pub fn build(
+        scan: impl Into<String>,
+        nodes: Vec<NodeSpec>,
+        edges: &[(usize, usize)],
+    ) -> Result<Self> {
         let scan = scan.into();
         let n = nodes.len();
         let mut index = HashMap::with_capacity(n);
@@ -75,7 +79,11 @@ impl ScanGraph {
         let mut adj = vec![Vec::new(); n];
         for &(a, b) in edges {
             if a >= n || b >= n || a == b {
-                return Err(Error::invalid(&scan, format!("edge {a}-{b}"), format!("expected two distinct node indices below {n}")));
+                return Err(Error::invalid(
+                    &scan,
+                    format!("edge {a}-{b}"),
+                    format!("expected two distinct node indices below {n}"),
+                ));
             }
             let w = euclid(positions[a], positions[b]);
             if !adj[a].iter().any(|&(j, _)| j == b) {
@@ -98,29 +106,50 @@ impl ScanGraph {
             parent,
             candidates: Vec::new(),
         };
-        graph.candidates = (0..n).map(|i| geometry::compute_candidates(&graph, i)).collect();
+        graph.candidates = (0..n)
+            .map(|i| geometry::compute_candidates(&graph, i))
+            .collect();
         Ok(graph)
     }
 
     /// Parses and validates the text of a `<scan>_connectivity.json` file;
     /// `path` is used for error messages only.
     pub fn from_json(scan: &str, path: &Path, text: &str) -> Result<Self> {
-        let raw: Vec<RawViewpoint> = serde_json::from_str(text).map_err(|e| Error::json(path, e))?;
+        let raw: Vec<RawViewpoint> =
+            serde_json::from_str(text).map_err(|e| Error::json(path, e))?;
         let n = raw.len();
         for (i, v) in raw.iter().enumerate() {
             let key = |field: &str| format!("viewpoint {} (#{i}) field {field}", v.image_id);
             if v.pose.len() != 16 {
-                return Err(Error::invalid(path, key("pose"), format!("expected 16 numbers, found {}", v.pose.len())));
+                return Err(Error::invalid(
+                    path,
+                    key("pose"),
+                    format!("expected 16 numbers, found {}", v.pose.len()),
+                ));
             }
             if v.pose.iter().any(|x| !x.is_finite()) {
                 return Err(Error::invalid(path, key("pose"), "expected finite numbers"));
             }
             if v.unobstructed.len() != n {
-                return Err(Error::invalid(path, key("unobstructed"), format!("expected {n} booleans (one per viewpoint), found {}", v.unobstructed.len())));
+                return Err(Error::invalid(
+                    path,
+                    key("unobstructed"),
+                    format!(
+                        "expected {n} booleans (one per viewpoint), found {}",
+                        v.unobstructed.len()
+                    ),
+                ));
             }
             if let Some(vis) = &v.visible {
                 if vis.len() != n {
-                    return Err(Error::invalid(path, key("visible"), format!("expected {n} booleans (one per viewpoint), found {}", vis.len())));
+                    return Err(Error::invalid(
+                        path,
+                        key("visible"),
+                        format!(
+                            "expected {n} booleans (one per viewpoint), found {}",
+                            vis.len()
+                        ),
+                    ));
                 }
             }
         }
@@ -249,7 +278,10 @@ impl PartialOrd for HeapItem {
 impl Ord for HeapItem {
     // Min-heap on distance, ties by index for determinism.
     fn cmp(&self, other: &Self) -> Ordering {
-        other.0.total_cmp(&self.0).then_with(|| other.1.cmp(&self.1))
+        other
+            .0
+            .total_cmp(&self.0)
+            .then_with(|| other.1.cmp(&self.1))
     }
 }
 
@@ -295,9 +327,16 @@ impl Connectivity {
     pub fn new(dir: impl Into<PathBuf>) -> Result<Self> {
         let dir = dir.into();
         if !dir.is_dir() {
-            return Err(Error::invalid(&dir, "connectivity", "expected a directory of <scan>_connectivity.json files"));
+            return Err(Error::invalid(
+                &dir,
+                "connectivity",
+                "expected a directory of <scan>_connectivity.json files",
+            ));
         }
-        Ok(Connectivity { dir, cache: Mutex::new(HashMap::new()) })
+        Ok(Connectivity {
+            dir,
+            cache: Mutex::new(HashMap::new()),
+        })
     }
 
     pub fn dir(&self) -> &Path {
@@ -332,7 +371,9 @@ impl Connectivity {
         // Load outside the lock so different scans load in parallel.
         let path = self.file_of(scan);
         let text = std::fs::read_to_string(&path).map_err(|e| match e.kind() {
-            std::io::ErrorKind::NotFound => Error::not_found("scan", format!("{scan} (no file {})", path.display())),
+            std::io::ErrorKind::NotFound => {
+                Error::not_found("scan", format!("{scan} (no file {})", path.display()))
+            }
             _ => Error::io(&path, e),
         })?;
         let graph = Arc::new(ScanGraph::from_json(scan, &path, &text)?);

@@ -28,7 +28,10 @@ impl<T: Send + 'static> Prefetch<T> {
                 }
             })
             .expect("spawn prefetch thread");
-        Prefetch { rx: Some(rx), handle: Some(handle) }
+        Prefetch {
+            rx: Some(rx),
+            handle: Some(handle),
+        }
     }
 }
 

@@ -48,15 +48,35 @@ fn bad(file: &Path, key: String, msg: &str) -> Error {
 
 fn parse_step(file: &Path, id: &str, k: usize, v: &Value, out: &mut Vec<TrajPoint>) -> Result<()> {
     let key = || format!("{id} trajectory[{k}]");
-    let arr = v.as_array().ok_or_else(|| bad(file, key(), "expected an array ([vp, heading, elevation] or [vp, ..])"))?;
+    let arr = v.as_array().ok_or_else(|| {
+        bad(
+            file,
+            key(),
+            "expected an array ([vp, heading, elevation] or [vp, ..])",
+        )
+    })?;
     match arr.as_slice() {
         [Value::String(vp), h, e] if h.is_number() && e.is_number() => {
-            out.push(TrajPoint { viewpoint: vp.clone(), heading: h.as_f64(), elevation: e.as_f64() });
+            out.push(TrajPoint {
+                viewpoint: vp.clone(),
+                heading: h.as_f64(),
+                elevation: e.as_f64(),
+            });
         }
         list if list.iter().all(Value::is_string) => {
-            out.extend(list.iter().map(|s| TrajPoint { viewpoint: s.as_str().unwrap().to_string(), heading: None, elevation: None }));
+            out.extend(list.iter().map(|s| TrajPoint {
+                viewpoint: s.as_str().unwrap().to_string(),
+                heading: None,
+                elevation: None,
+            }));
         }
-        _ => return Err(bad(file, key(), "expected [viewpoint, heading, elevation] or a list of viewpoint ids")),
+        _ => {
+            return Err(bad(
+                file,
+                key(),
+                "expected [viewpoint, heading, elevation] or a list of viewpoint ids",
+            ))
+        }
     }
     Ok(())
 }
@@ -66,24 +86,45 @@ pub fn parse_predictions(file: &Path, text: &str) -> Result<Vec<Prediction>> {
     let raw: Vec<Value> = serde_json::from_str(text).map_err(|e| Error::json(file, e))?;
     let mut out = Vec::with_capacity(raw.len());
     for (k, item) in raw.iter().enumerate() {
-        let obj = item.as_object().ok_or_else(|| bad(file, format!("item #{k}"), "expected an object"))?;
-        let instr_id = obj
-            .get("instr_id")
-            .and_then(id_text)
-            .ok_or_else(|| bad(file, format!("item #{k} field instr_id"), "expected a string id"))?;
+        let obj = item
+            .as_object()
+            .ok_or_else(|| bad(file, format!("item #{k}"), "expected an object"))?;
+        let instr_id = obj.get("instr_id").and_then(id_text).ok_or_else(|| {
+            bad(
+                file,
+                format!("item #{k} field instr_id"),
+                "expected a string id",
+            )
+        })?;
         let steps = obj
             .get("trajectory")
             .and_then(Value::as_array)
-            .ok_or_else(|| bad(file, format!("{instr_id} field trajectory"), "expected an array"))?;
+            .ok_or_else(|| {
+                bad(
+                    file,
+                    format!("{instr_id} field trajectory"),
+                    "expected an array",
+                )
+            })?;
         let mut trajectory = Vec::with_capacity(steps.len());
         for (s, v) in steps.iter().enumerate() {
             parse_step(file, &instr_id, s, v, &mut trajectory)?;
         }
         let pred_obj_id = match obj.get("predObjId").or_else(|| obj.get("pred_objid")) {
             None | Some(Value::Null) => None,
-            Some(v) => Some(id_text(v).ok_or_else(|| bad(file, format!("{instr_id} field predObjId"), "expected an object id"))?),
+            Some(v) => Some(id_text(v).ok_or_else(|| {
+                bad(
+                    file,
+                    format!("{instr_id} field predObjId"),
+                    "expected an object id",
+                )
+            })?),
         };
-        out.push(Prediction { instr_id, trajectory, pred_obj_id });
+        out.push(Prediction {
+            instr_id,
+            trajectory,
+            pred_obj_id,
+        });
     }
     Ok(out)
 }
@@ -109,8 +150,22 @@ pub fn write_official(file: &Path, preds: &[Prediction]) -> Result<()> {
         .iter()
         .map(|p| Official {
             instr_id: &p.instr_id,
-            trajectory: p.trajectory.iter().map(|t| (t.viewpoint.as_str(), t.heading.unwrap_or(0.0), t.elevation.unwrap_or(0.0))).collect(),
-            pred_obj_id: p.pred_obj_id.as_ref().map(|o| o.parse::<i64>().map(Value::from).unwrap_or_else(|_| Value::from(o.as_str()))),
+            trajectory: p
+                .trajectory
+                .iter()
+                .map(|t| {
+                    (
+                        t.viewpoint.as_str(),
+                        t.heading.unwrap_or(0.0),
+                        t.elevation.unwrap_or(0.0),
+                    )
+                })
+                .collect(),
+            pred_obj_id: p.pred_obj_id.as_ref().map(|o| {
+                o.parse::<i64>()
+                    .map(Value::from)
+                    .unwrap_or_else(|_| Value::from(o.as_str()))
+            }),
         })
         .collect();
     let bytes = serde_json::to_vec(&rows).map_err(|e| Error::json(file, e))?;
@@ -119,7 +174,10 @@ pub fn write_official(file: &Path, preds: &[Prediction]) -> Result<()> {
 
 /// Writes `bytes` to a temporary file next to `file`, then renames it over.
 pub fn write_atomic(file: &Path, bytes: &[u8]) -> Result<()> {
-    let name = file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = file
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = file.with_file_name(format!(".{name}.tmp{}", std::process::id()));
     let res = (|| {
         let mut f = std::fs::File::create(&tmp)?;

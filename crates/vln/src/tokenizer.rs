@@ -64,8 +64,10 @@ impl InstrTokenizer {
             .with_decoder(Some(WordPieceDecoder::new("##".into(), true)));
         // As in HF's BertTokenizer: special tokens in the text stay whole, and
         // decoding can skip them.
-        let specials: Vec<AddedToken> =
-            ["[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]"].iter().map(|t| AddedToken::from(*t, true)).collect();
+        let specials: Vec<AddedToken> = ["[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]"]
+            .iter()
+            .map(|t| AddedToken::from(*t, true))
+            .collect();
         inner.add_special_tokens(&specials);
         Self::finish(inner, path, special, MAX_INSTR_LEN)
     }
@@ -74,8 +76,13 @@ impl InstrTokenizer {
     pub fn from_tokenizer_json(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
         std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
-        let inner = Tokenizer::from_file(path)
-            .map_err(|e| Error::invalid(path, "tokenizer", format!("not a usable tokenizer.json: {e}")))?;
+        let inner = Tokenizer::from_file(path).map_err(|e| {
+            Error::invalid(
+                path,
+                "tokenizer",
+                format!("not a usable tokenizer.json: {e}"),
+            )
+        })?;
         let special = special_ids(&inner, path)?;
         Self::finish(inner, path, special, MAX_INSTR_LEN)
     }
@@ -90,20 +97,37 @@ impl InstrTokenizer {
         }
     }
 
-    fn finish(mut inner: Tokenizer, path: &Path, special: SpecialIds, max_len: usize) -> Result<Self> {
+    fn finish(
+        mut inner: Tokenizer,
+        path: &Path,
+        special: SpecialIds,
+        max_len: usize,
+    ) -> Result<Self> {
         // HF-style truncation keeps [CLS] .. [SEP] within max_len.
         inner
-            .with_truncation(Some(TruncationParams { max_length: max_len, ..Default::default() }))
+            .with_truncation(Some(TruncationParams {
+                max_length: max_len,
+                ..Default::default()
+            }))
             .map_err(|e| Error::invalid(path, "truncation", e.to_string()))?;
         inner.with_padding(None);
-        Ok(InstrTokenizer { inner, source: path.to_path_buf(), special, max_len })
+        Ok(InstrTokenizer {
+            inner,
+            source: path.to_path_buf(),
+            special,
+            max_len,
+        })
     }
 
     /// Changes the id budget (including [CLS] and [SEP]); at least 2.
     pub fn with_max_len(self, max_len: usize) -> Result<Self> {
         let path = self.source.clone();
         if max_len < 2 {
-            return Err(Error::invalid(&path, "max_len", format!("{max_len}: need room for [CLS] and [SEP]")));
+            return Err(Error::invalid(
+                &path,
+                "max_len",
+                format!("{max_len}: need room for [CLS] and [SEP]"),
+            ));
         }
         Self::finish(self.inner, &path, self.special, max_len)
     }
@@ -142,7 +166,9 @@ impl InstrTokenizer {
         let encs = self
             .inner
             .encode_batch_fast(texts.to_vec(), true)
-            .map_err(|e| Error::invalid(&self.source, "batch", format!("tokenisation failed: {e}")))?;
+            .map_err(|e| {
+                Error::invalid(&self.source, "batch", format!("tokenisation failed: {e}"))
+            })?;
         Ok(encs.iter().map(|e| e.get_ids().to_vec()).collect())
     }
 
@@ -171,5 +197,11 @@ fn special_ids(t: &Tokenizer, path: &Path) -> Result<SpecialIds> {
         t.token_to_id(tok)
             .ok_or_else(|| Error::invalid(path, tok, "special token missing from the vocabulary"))
     };
-    Ok(SpecialIds { pad: id("[PAD]")?, unk: id("[UNK]")?, cls: id("[CLS]")?, sep: id("[SEP]")?, mask: id("[MASK]")? })
+    Ok(SpecialIds {
+        pad: id("[PAD]")?,
+        unk: id("[UNK]")?,
+        cls: id("[CLS]")?,
+        sep: id("[SEP]")?,
+        mask: id("[MASK]")?,
+    })
 }

@@ -49,7 +49,15 @@ pub struct TopoMap {
 impl TopoMap {
     /// A map holding the start viewpoint, visited at step 1, and its neighbours.
     pub fn new(graph: Arc<ScanGraph>, start: usize) -> Self {
-        let mut map = TopoMap { graph, nodes: Vec::new(), of_vp: HashMap::new(), current: 0, adj: Vec::new(), dist: Vec::new(), next: Vec::new() };
+        let mut map = TopoMap {
+            graph,
+            nodes: Vec::new(),
+            of_vp: HashMap::new(),
+            current: 0,
+            adj: Vec::new(),
+            dist: Vec::new(),
+            next: Vec::new(),
+        };
         map.visit(start, 1);
         map
     }
@@ -90,7 +98,12 @@ impl TopoMap {
             return *i;
         }
         let i = self.nodes.len();
-        self.nodes.push(MapNode { viewpoint: vp, visited: false, step: 0, seen_from: Vec::new() });
+        self.nodes.push(MapNode {
+            viewpoint: vp,
+            visited: false,
+            step: 0,
+            seen_from: Vec::new(),
+        });
         self.of_vp.insert(vp, i);
         self.adj.push(Vec::new());
         for row in &mut self.dist {
@@ -117,8 +130,12 @@ impl TopoMap {
         let n = self.nodes.len();
         let du: Vec<f64> = (0..n).map(|i| self.dist[i][u]).collect();
         let dv: Vec<f64> = (0..n).map(|i| self.dist[i][v]).collect();
-        let nu: Vec<u32> = (0..n).map(|i| if i == u { v as u32 } else { self.next[i][u] }).collect();
-        let nv: Vec<u32> = (0..n).map(|i| if i == v { u as u32 } else { self.next[i][v] }).collect();
+        let nu: Vec<u32> = (0..n)
+            .map(|i| if i == u { v as u32 } else { self.next[i][u] })
+            .collect();
+        let nv: Vec<u32> = (0..n)
+            .map(|i| if i == v { u as u32 } else { self.next[i][v] })
+            .collect();
         for i in 0..n {
             if !du[i].is_finite() && !dv[i].is_finite() {
                 continue;
@@ -170,7 +187,10 @@ impl TopoMap {
         let mut v = a;
         while v != b {
             let nx = self.next[v][b];
-            assert!(nx != NONE && out.len() <= self.nodes.len(), "map nodes {a} and {b} are connected");
+            assert!(
+                nx != NONE && out.len() <= self.nodes.len(),
+                "map nodes {a} and {b} are connected"
+            );
             v = nx as usize;
             out.push(v);
         }
@@ -190,7 +210,10 @@ impl TopoMap {
 
     /// Pairwise map-graph distances, row-major n x n.
     pub fn pair_distances(&self) -> Vec<f32> {
-        self.dist.iter().flat_map(|row| row.iter().map(|&d| d as f32)).collect()
+        self.dist
+            .iter()
+            .flat_map(|row| row.iter().map(|&d| d as f32))
+            .collect()
     }
 
     /// DESIGN §5 position feature of every map node relative to the current

@@ -5,7 +5,10 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use vln::annotations::{load_split, Task};
-use vln::batch::{epoch_batches, epoch_order, map_batch, pano_batch, pano_tokens, text_batch, NAV_CANDIDATE, NAV_OBJECT, NAV_OTHER};
+use vln::batch::{
+    epoch_batches, epoch_order, map_batch, pano_batch, pano_tokens, text_batch, NAV_CANDIDATE,
+    NAV_OBJECT, NAV_OTHER,
+};
 use vln::env::{Episode, EpisodeSpec};
 use vln::expert::Action;
 use vln::features::{ObjectFeatureStore, ViewFeatureStore, FEAT_DIM};
@@ -76,11 +79,22 @@ fn pano_tokens_follow_duet_order() {
             // The fixture stores the view index in feature column 0.
             assert_eq!(t.feats[k * FEAT_DIM], c.view_index as f32);
             let dh = c.heading - obs.heading;
-            let want = [dh.sin() as f32, dh.cos() as f32, c.elevation.sin() as f32, c.elevation.cos() as f32, 1.0, 1.0, 1.0];
+            let want = [
+                dh.sin() as f32,
+                dh.cos() as f32,
+                c.elevation.sin() as f32,
+                c.elevation.cos() as f32,
+                1.0,
+                1.0,
+                1.0,
+            ];
             assert_eq!(t.loc[k], want);
         }
         // Then every unused view once, ascending.
-        let others: Vec<i64> = (0..36).filter(|ix| !distinct.contains(ix)).map(|ix| ix as i64).collect();
+        let others: Vec<i64> = (0..36)
+            .filter(|ix| !distinct.contains(ix))
+            .map(|ix| ix as i64)
+            .collect();
         assert_eq!(&t.view_ix[nc..nc + others.len()], &others[..]);
         for (k, &ix) in others.iter().enumerate() {
             let tok = nc + k;
@@ -89,15 +103,24 @@ fn pano_tokens_follow_duet_order() {
             let h = (ix % 12) as f64 * 30f64.to_radians() - obs.heading;
             let el = (ix / 12) as f64 * 30f64.to_radians() - 30f64.to_radians();
             let l = t.loc[tok];
-            assert!((l[0] - h.sin() as f32).abs() < 1e-6 && (l[1] - h.cos() as f32).abs() < 1e-6, "view {ix}");
-            assert!((l[2] - el.sin() as f32).abs() < 1e-6 && (l[3] - el.cos() as f32).abs() < 1e-6, "view {ix}");
+            assert!(
+                (l[0] - h.sin() as f32).abs() < 1e-6 && (l[1] - h.cos() as f32).abs() < 1e-6,
+                "view {ix}"
+            );
+            assert!(
+                (l[2] - el.sin() as f32).abs() < 1e-6 && (l[3] - el.cos() as f32).abs() < 1e-6,
+                "view {ix}"
+            );
         }
         // Then the objects with their box features.
         for i in 0..o.len() {
             let tok = nc + others.len() + i;
             assert_eq!(t.nav_types[tok], NAV_OBJECT);
             let [w, h] = o.sizes[i];
-            assert_eq!(&t.loc[tok][4..], &[h / 480.0, w / 640.0, h * w / (480.0 * 640.0)]);
+            assert_eq!(
+                &t.loc[tok][4..],
+                &[h / 480.0, w / 640.0, h * w / (480.0 * 640.0)]
+            );
         }
         assert_eq!(t.obj_ids, o.obj_ids);
         rows.push(t);
@@ -110,11 +133,16 @@ fn pano_tokens_follow_duet_order() {
             let i = r * n + k;
             assert_eq!(b.mask[i], k < t.len());
             if k < t.len() {
-                assert_eq!(b.feats[i * FEAT_DIM..(i + 1) * FEAT_DIM], t.feats[k * FEAT_DIM..(k + 1) * FEAT_DIM]);
+                assert_eq!(
+                    b.feats[i * FEAT_DIM..(i + 1) * FEAT_DIM],
+                    t.feats[k * FEAT_DIM..(k + 1) * FEAT_DIM]
+                );
                 assert_eq!(b.loc[i * 7..(i + 1) * 7], t.loc[k]);
                 assert_eq!(b.nav_types[i], t.nav_types[k]);
             } else {
-                assert!(b.feats[i * FEAT_DIM..(i + 1) * FEAT_DIM].iter().all(|&v| v == 0.0));
+                assert!(b.feats[i * FEAT_DIM..(i + 1) * FEAT_DIM]
+                    .iter()
+                    .all(|&v| v == 0.0));
             }
         }
     }
@@ -131,7 +159,10 @@ fn map_batch_puts_stop_then_visited_then_ghosts() {
         }
     }
     let maps: Vec<_> = eps.iter().map(|e| e.map()).collect();
-    let dirs: Vec<_> = eps.iter().map(|e| (e.observe().heading, e.observe().elevation)).collect();
+    let dirs: Vec<_> = eps
+        .iter()
+        .map(|e| (e.observe().heading, e.observe().elevation))
+        .collect();
     let b = map_batch(&maps, &dirs);
     assert_eq!(b.tokens, 1 + maps.iter().map(|m| m.len()).max().unwrap());
     for (r, m) in maps.iter().enumerate() {
@@ -146,7 +177,14 @@ fn map_batch_puts_stop_then_visited_then_ghosts() {
         let pos = m.position_features(dirs[r].0, dirs[r].1);
         for (t, &i) in nodes.iter().enumerate() {
             assert_eq!(b.pos[row(t + 1) * 7..row(t + 1) * 7 + 7], pos[i]);
-            assert_eq!(b.step_ids[row(t + 1)], if m.node(i).visited { m.node(i).step as i64 } else { 0 });
+            assert_eq!(
+                b.step_ids[row(t + 1)],
+                if m.node(i).visited {
+                    m.node(i).step as i64
+                } else {
+                    0
+                }
+            );
             for (u, &j) in nodes.iter().enumerate() {
                 assert_eq!(b.dist[row(t + 1) * n + u + 1], m.distance(i, j) as f32);
             }
@@ -186,13 +224,20 @@ fn prefetch_yields_everything_in_order_and_stops_when_dropped() {
     use std::sync::Arc;
     let produced = Arc::new(AtomicUsize::new(0));
     let p2 = produced.clone();
-    let mut it = Prefetch::spawn(2, (0..1_000_000usize).inspect(move |_| {
-        p2.fetch_add(1, Ordering::SeqCst);
-    }));
+    let mut it = Prefetch::spawn(
+        2,
+        (0..1_000_000usize).inspect(move |_| {
+            p2.fetch_add(1, Ordering::SeqCst);
+        }),
+    );
     assert_eq!(it.next(), Some(0));
     std::thread::sleep(std::time::Duration::from_millis(50));
     // Bounded: queue depth + the item in hand + the one blocked in send.
-    assert!(produced.load(Ordering::SeqCst) <= 4, "{}", produced.load(Ordering::SeqCst));
+    assert!(
+        produced.load(Ordering::SeqCst) <= 4,
+        "{}",
+        produced.load(Ordering::SeqCst)
+    );
     drop(it); // joins the producer; must not hang
     assert!(produced.load(Ordering::SeqCst) <= 5);
 }

@@ -5,13 +5,15 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use vln::features::{
-    feature_key, write_object_features, write_view_features, ObjectFeatureStore, ObjectFeatures, ViewFeatureStore,
-    FEAT_DIM, LOGIT_DIM, MAX_OBJECTS, NUM_VIEWS,
+    feature_key, write_object_features, write_view_features, ObjectFeatureStore, ObjectFeatures,
+    ViewFeatureStore, FEAT_DIM, LOGIT_DIM, MAX_OBJECTS, NUM_VIEWS,
 };
 use vln::Error;
 
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/features").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/fixtures/features")
+        .join(name)
 }
 
 /// The generator's closed form (make_h5_fixtures.py, `view_value`).
@@ -25,7 +27,10 @@ fn pattern(k: i64, rows: usize, cols: usize) -> Vec<f32> {
     out
 }
 
-const KEYS: [&str; 2] = ["8194nk5LbLH_c9e8dc09263e4d0da77d16de0ecddd39", "8194nk5LbLH_0a8a3b7e2d7a4e8ab3b6f0e0f6b0c4d1"];
+const KEYS: [&str; 2] = [
+    "8194nk5LbLH_c9e8dc09263e4d0da77d16de0ecddd39",
+    "8194nk5LbLH_0a8a3b7e2d7a4e8ab3b6f0e0f6b0c4d1",
+];
 
 /// Bit-exact comparison that reports the first difference, not both vectors.
 #[track_caller]
@@ -40,7 +45,12 @@ fn assert_same(got: &[f32], want: &[f32], what: &str) {
 fn stored_rows(f: &vln::features::ViewFeatures) -> Vec<f32> {
     match &f.logits {
         None => f.feats.clone(),
-        Some(l) => f.feats.chunks(FEAT_DIM).zip(l.chunks(LOGIT_DIM)).flat_map(|(a, b)| a.iter().chain(b).copied()).collect(),
+        Some(l) => f
+            .feats
+            .chunks(FEAT_DIM)
+            .zip(l.chunks(LOGIT_DIM))
+            .flat_map(|(a, b)| a.iter().chain(b).copied())
+            .collect(),
     }
 }
 
@@ -55,7 +65,8 @@ fn h5py_float64_gzip_1768_reads_bit_identically() {
     let store = ViewFeatureStore::open(fixture("views_f64_gzip.h5")).unwrap();
     assert_eq!(store.len(), 2);
     let probe: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(fixture("h5py_probe.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(fixture("h5py_probe.json")).unwrap())
+            .unwrap();
     for (k, key) in KEYS.iter().enumerate() {
         let (scan, vp) = key.split_once('_').unwrap();
         let f = store.get(scan, vp).unwrap();
@@ -68,8 +79,16 @@ fn h5py_float64_gzip_1768_reads_bit_identically() {
         // h5py's own reading of the same file.
         let p = &probe[*key];
         assert_eq!(f.view(5)[700] as f64, p["r5c700"].as_f64().unwrap());
-        assert_eq!(f.view_logits(35).unwrap()[999] as f64, p["r35c1767"].as_f64().unwrap());
-        let sum: f64 = f.feats.iter().chain(f.logits.as_ref().unwrap()).map(|v| *v as f64).sum();
+        assert_eq!(
+            f.view_logits(35).unwrap()[999] as f64,
+            p["r35c1767"].as_f64().unwrap()
+        );
+        let sum: f64 = f
+            .feats
+            .iter()
+            .chain(f.logits.as_ref().unwrap())
+            .map(|v| *v as f64)
+            .sum();
         assert_eq!(sum, p["sum"].as_f64().unwrap());
     }
 }
@@ -99,7 +118,8 @@ fn cache_returns_the_same_rows_and_stays_bounded() {
 
 #[test]
 fn shared_between_threads() {
-    let store = Arc::new(ViewFeatureStore::open_with_cache(fixture("views_f64_gzip.h5"), 1).unwrap());
+    let store =
+        Arc::new(ViewFeatureStore::open_with_cache(fixture("views_f64_gzip.h5"), 1).unwrap());
     let handles: Vec<_> = (0..4)
         .map(|t| {
             let store = store.clone();
@@ -135,7 +155,10 @@ fn missing_key_wrong_shape_and_dtype_name_file_and_key() {
     let bad = ViewFeatureStore::open(fixture("views_bad.h5")).unwrap();
     let (_, key, msg) = invalid_parts(bad.get_key("scan_short").unwrap_err());
     assert_eq!(key, "scan_short");
-    assert!(msg.contains("(35, 768)") && msg.contains("(36, 768)"), "{msg}");
+    assert!(
+        msg.contains("(35, 768)") && msg.contains("(36, 768)"),
+        "{msg}"
+    );
     let (_, key, msg) = invalid_parts(bad.get_key("scan_int").unwrap_err());
     assert_eq!(key, "scan_int");
     assert!(msg.contains("dtype") && msg.contains("float32"), "{msg}");
@@ -148,13 +171,18 @@ fn not_an_hdf5_file_is_an_error() {
     let (path, key, msg) = invalid_parts(ViewFeatureStore::open(&p).err().unwrap());
     assert_eq!((path, key.as_str()), (p, "superblock"));
     assert!(msg.contains("not an HDF5 file"));
-    assert!(matches!(ViewFeatureStore::open(scratch("absent.h5")), Err(Error::Io { .. })));
+    assert!(matches!(
+        ViewFeatureStore::open(scratch("absent.h5")),
+        Err(Error::Io { .. })
+    ));
 }
 
 /// Opening and reading every key of a damaged copy must give an error or the
 /// original values: never a panic, never different numbers.
 fn read_all_or_error(p: &Path, want: &[(String, Vec<f32>)]) -> bool {
-    let Ok(store) = ViewFeatureStore::open_with_cache(p, 0) else { return true };
+    let Ok(store) = ViewFeatureStore::open_with_cache(p, 0) else {
+        return true;
+    };
     let mut failed = false;
     for (key, w) in want {
         match store.get_key(key) {
@@ -168,9 +196,7 @@ fn read_all_or_error(p: &Path, want: &[(String, Vec<f32>)]) -> bool {
 fn originals() -> Vec<(String, Vec<f32>)> {
     let store = ViewFeatureStore::open(fixture("views_f64_gzip.h5")).unwrap();
     KEYS.iter()
-        .map(|k| {
-            (k.to_string(), stored_rows(&store.get_key(k).unwrap()))
-        })
+        .map(|k| (k.to_string(), stored_rows(&store.get_key(k).unwrap())))
         .collect()
 }
 
@@ -179,9 +205,22 @@ fn truncated_file_gives_error_not_crash() {
     let bytes = std::fs::read(fixture("views_f64_gzip.h5")).unwrap();
     let want = originals();
     let p = scratch("truncated.h5");
-    for len in [0, 7, 100, 500, 1500, 4000, bytes.len() / 2, bytes.len() - 2000, bytes.len() - 1] {
+    for len in [
+        0,
+        7,
+        100,
+        500,
+        1500,
+        4000,
+        bytes.len() / 2,
+        bytes.len() - 2000,
+        bytes.len() - 1,
+    ] {
         std::fs::write(&p, &bytes[..len]).unwrap();
-        assert!(read_all_or_error(&p, &want), "truncation to {len} bytes went unnoticed");
+        assert!(
+            read_all_or_error(&p, &want),
+            "truncation to {len} bytes went unnoticed"
+        );
     }
 }
 
@@ -210,7 +249,9 @@ fn objects(n: usize, logits: bool, ids: impl Fn(usize) -> String) -> ObjectFeatu
         logits: logits.then(|| (0..n * LOGIT_DIM).map(|i| -(i as f32)).collect()),
         directions: (0..n).map(|i| [i as f32 * 0.1, -0.2]).collect(),
         sizes: (0..n).map(|i| [10.0 + i as f32, 20.0]).collect(),
-        bboxes: (0..n).map(|i| [i as f32, 1.0, 10.0 + i as f32, 20.0]).collect(),
+        bboxes: (0..n)
+            .map(|i| [i as f32, 1.0, 10.0 + i as f32, 20.0])
+            .collect(),
         obj_ids: (0..n).map(ids).collect(),
     }
 }
@@ -230,7 +271,11 @@ fn h5py_object_features_with_attributes() {
     let b = store.get("scanA", "vp1").unwrap();
     assert_eq!(b.len(), MAX_OBJECTS);
     assert_eq!(b.obj_ids.last().unwrap(), &(100 + 7 * 19).to_string());
-    assert_same(b.object(19), &pattern(1, 20, 1768)[19 * 1768..19 * 1768 + 768], "object 19");
+    assert_same(
+        b.object(19),
+        &pattern(1, 20, 1768)[19 * 1768..19 * 1768 + 768],
+        "object 19",
+    );
     // A (0, 1768) dataset and an absent key both mean "no objects".
     assert!(store.get("scanA", "vp2").unwrap().is_empty());
     assert!(store.get("scanA", "nothing").unwrap().is_empty());
@@ -240,9 +285,17 @@ fn h5py_object_features_with_attributes() {
 fn writer_round_trips_views() {
     let p = scratch("written_views.h5");
     let items: Vec<(String, Vec<f32>)> = (0..3)
-        .map(|k| (feature_key("synthScan", &format!("vp{k}")), pattern(k, 36, 1768)))
+        .map(|k| {
+            (
+                feature_key("synthScan", &format!("vp{k}")),
+                pattern(k, 36, 1768),
+            )
+        })
         .collect();
-    assert_eq!(write_view_features(&p, 1768, items.iter().map(|(k, v)| (k, v))).unwrap(), 3);
+    assert_eq!(
+        write_view_features(&p, 1768, items.iter().map(|(k, v)| (k, v))).unwrap(),
+        3
+    );
     let store = ViewFeatureStore::open(&p).unwrap();
     for (k, (key, v)) in items.iter().enumerate() {
         let f = store.get_key(key).unwrap();
@@ -258,11 +311,13 @@ fn writer_round_trips_views() {
 #[test]
 fn writer_rejects_bad_rows_and_duplicates() {
     let p = scratch("rejected.h5");
-    let (_, key, msg) = invalid_parts(write_view_features(&p, 768, [("a_b", vec![0.0; 35 * 768])]).unwrap_err());
+    let (_, key, msg) =
+        invalid_parts(write_view_features(&p, 768, [("a_b", vec![0.0; 35 * 768])]).unwrap_err());
     assert_eq!(key, "a_b");
     assert!(msg.contains("36 x 768"), "{msg}");
     let rows = vec![0.0f32; 36 * 768];
-    let (_, key, msg) = invalid_parts(write_view_features(&p, 768, [("a_b", &rows), ("a_b", &rows)]).unwrap_err());
+    let (_, key, msg) =
+        invalid_parts(write_view_features(&p, 768, [("a_b", &rows), ("a_b", &rows)]).unwrap_err());
     assert_eq!((key.as_str(), msg.as_str()), ("a_b", "duplicate key"));
     assert!(write_view_features(&p, 512, [("a_b", &rows)]).is_err());
     assert!(!p.exists(), "a failed write must leave nothing behind");
@@ -274,7 +329,11 @@ fn writer_round_trips_objects() {
     let with_logits = objects(3, true, |i| (200 + i).to_string());
     let plain = objects(2, false, |i| format!("obj-{i}"));
     let empty = ObjectFeatures::default();
-    let n = write_object_features(&p, [("s_a", &with_logits), ("s_b", &plain), ("s_c", &empty)]).unwrap();
+    let n = write_object_features(
+        &p,
+        [("s_a", &with_logits), ("s_b", &plain), ("s_c", &empty)],
+    )
+    .unwrap();
     assert_eq!(n, 3);
     let store = ObjectFeatureStore::open(&p).unwrap();
     assert_eq!(*store.get("s", "a").unwrap(), with_logits);

@@ -7,19 +7,31 @@ use std::path::{Path, PathBuf};
 use vln::tokenizer::{InstrTokenizer, MAX_INSTR_LEN};
 
 fn bert(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/bert").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/fixtures/bert")
+        .join(name)
 }
 
 fn cases() -> Vec<(String, String, Vec<u32>)> {
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(bert("expected_ids.json")).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(bert("expected_ids.json")).unwrap()).unwrap();
     assert_eq!(v["max_len"], MAX_INSTR_LEN);
     v["cases"]
         .as_array()
         .unwrap()
         .iter()
         .map(|c| {
-            let ids = c["ids"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap() as u32).collect();
-            (c["source"].as_str().unwrap().to_string(), c["text"].as_str().unwrap().to_string(), ids)
+            let ids = c["ids"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_u64().unwrap() as u32)
+                .collect();
+            (
+                c["source"].as_str().unwrap().to_string(),
+                c["text"].as_str().unwrap().to_string(),
+                ids,
+            )
         })
         .collect()
 }
@@ -47,17 +59,36 @@ fn special_tokens_and_truncation() {
     let tok = InstrTokenizer::from_vocab(bert("vocab.txt")).unwrap();
     let s = tok.special();
     // bert-base-uncased: [PAD]=0 [UNK]=100 [CLS]=101 [SEP]=102 [MASK]=103.
-    assert_eq!((s.pad, s.unk, s.cls, s.sep, s.mask), (0, 100, 101, 102, 103));
+    assert_eq!(
+        (s.pad, s.unk, s.cls, s.sep, s.mask),
+        (0, 100, 101, 102, 103)
+    );
     assert_eq!(tok.vocab_size(), 30522);
     assert_eq!(tok.encode("").unwrap(), vec![101, 102]);
     let long = "turn left . ".repeat(300);
     let ids = tok.encode(&long).unwrap();
     assert_eq!(ids.len(), MAX_INSTR_LEN);
     assert_eq!((ids[0], ids[MAX_INSTR_LEN - 1]), (101, 102));
-    let short = InstrTokenizer::from_vocab(bert("vocab.txt")).unwrap().with_max_len(5).unwrap();
+    let short = InstrTokenizer::from_vocab(bert("vocab.txt"))
+        .unwrap()
+        .with_max_len(5)
+        .unwrap();
     let ids = short.encode(&long).unwrap();
-    assert_eq!(ids, vec![101, tok.token_to_id("turn").unwrap(), tok.token_to_id("left").unwrap(), 1012, 102]);
-    assert_eq!(tok.decode(&tok.encode("Walk past the Café.").unwrap()).unwrap(), "walk past the cafe.");
+    assert_eq!(
+        ids,
+        vec![
+            101,
+            tok.token_to_id("turn").unwrap(),
+            tok.token_to_id("left").unwrap(),
+            1012,
+            102
+        ]
+    );
+    assert_eq!(
+        tok.decode(&tok.encode("Walk past the Café.").unwrap())
+            .unwrap(),
+        "walk past the cafe."
+    );
 }
 
 #[test]
@@ -79,8 +110,13 @@ fn bad_vocab_names_the_file_and_token() {
     let p = dir.join("vocab.txt");
     std::fs::write(&p, "[PAD]\n[UNK]\nhello\n").unwrap();
     let e = InstrTokenizer::from_vocab(&p).err().unwrap().to_string();
-    assert!(e.contains("vocab.txt") && e.contains("[CLS]") && e.contains("missing"), "{e}");
-    let e = InstrTokenizer::from_vocab(dir.join("absent.txt")).err().unwrap();
+    assert!(
+        e.contains("vocab.txt") && e.contains("[CLS]") && e.contains("missing"),
+        "{e}"
+    );
+    let e = InstrTokenizer::from_vocab(dir.join("absent.txt"))
+        .err()
+        .unwrap();
     assert!(matches!(e, vln::Error::Io { .. }), "{e}");
     let j = dir.join("tokenizer.json");
     std::fs::write(&j, "{\"not\": \"a tokenizer\"}").unwrap();

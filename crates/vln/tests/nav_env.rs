@@ -25,7 +25,14 @@ fn specs(gt: &GroundTruth) -> Vec<EpisodeSpec> {
     ids.iter()
         .map(|id| {
             let g = &gt.items[*id];
-            EpisodeSpec { instr_id: (*id).clone(), scan: g.scan.clone(), start: g.path[0].clone(), heading: 1.0, path: g.path.clone(), goals: vec![g.path.last().unwrap().clone()] }
+            EpisodeSpec {
+                instr_id: (*id).clone(),
+                scan: g.scan.clone(),
+                start: g.path[0].clone(),
+                heading: 1.0,
+                path: g.path.clone(),
+                goals: vec![g.path.last().unwrap().clone()],
+            }
         })
         .collect()
 }
@@ -33,7 +40,11 @@ fn specs(gt: &GroundTruth) -> Vec<EpisodeSpec> {
 #[test]
 fn expert_rollouts_reach_every_goal() {
     let conn = conn();
-    let gt = GroundTruth::load(Task::R2r, &fixtures().join("r2r/R2R_val_unseen_subset.json")).unwrap();
+    let gt = GroundTruth::load(
+        Task::R2r,
+        &fixtures().join("r2r/R2R_val_unseen_subset.json"),
+    )
+    .unwrap();
     let mut env = NavEnv::new(&conn, specs(&gt)).unwrap();
     let mut rounds = 0;
     while !env.all_done() {
@@ -42,12 +53,16 @@ fn expert_rollouts_reach_every_goal() {
         rounds += 1;
         assert!(rounds <= MAX_ACTIONS + 1);
     }
-    let preds: Vec<_> = env.episodes().iter().map(|e| {
-        assert_eq!(e.status(), Status::Stopped, "{}", e.spec.instr_id);
-        let last = e.trajectory().last().unwrap().0;
-        assert_eq!(e.graph().id(last), e.spec.goals[0]);
-        e.prediction(None)
-    }).collect();
+    let preds: Vec<_> = env
+        .episodes()
+        .iter()
+        .map(|e| {
+            assert_eq!(e.status(), Status::Stopped, "{}", e.spec.instr_id);
+            let last = e.trajectory().last().unwrap().0;
+            assert_eq!(e.graph().id(last), e.spec.goals[0]);
+            e.prediction(None)
+        })
+        .collect();
     let rep = score_predictions(&gt, &conn, None, &preds).unwrap();
     assert!(rep.errors.is_empty(), "{:?}", rep.errors);
     let m = rep.means_json();
@@ -93,7 +108,9 @@ fn random_policy_maps_match_oracle() {
     let conn = conn();
     let mut seed = 12345u64;
     let mut rnd = |n: usize| {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((seed >> 33) % n as u64) as usize
     };
     let mut episodes = 0;
@@ -101,7 +118,14 @@ fn random_policy_maps_match_oracle() {
         let g = conn.scan(&scan).unwrap();
         for trial in 0..6 {
             let start = g.id((trial * 7919) % g.len()).to_string();
-            let spec = EpisodeSpec { instr_id: format!("{scan}_{trial}"), scan: scan.clone(), start, heading: 0.3, path: vec![], goals: vec![] };
+            let spec = EpisodeSpec {
+                instr_id: format!("{scan}_{trial}"),
+                scan: scan.clone(),
+                start,
+                heading: 0.3,
+                path: vec![],
+                goals: vec![],
+            };
             let mut ep = Episode::new(&conn, spec).unwrap();
             while !ep.done() {
                 let map = ep.map();
@@ -132,9 +156,15 @@ fn random_policy_maps_match_oracle() {
             let d = observed_floyd(&g, map);
             for i in 0..map.len() {
                 for j in 0..map.len() {
-                    assert!((map.distance(i, j) - d[i][j]).abs() < 1e-9, "{scan}: {i} {j}");
+                    assert!(
+                        (map.distance(i, j) - d[i][j]).abs() < 1e-9,
+                        "{scan}: {i} {j}"
+                    );
                     let p = map.path(i, j);
-                    let len: f64 = p.windows(2).map(|w| g.euclidean(map.node(w[0]).viewpoint, map.node(w[1]).viewpoint)).sum();
+                    let len: f64 = p
+                        .windows(2)
+                        .map(|w| g.euclidean(map.node(w[0]).viewpoint, map.node(w[1]).viewpoint))
+                        .sum();
                     assert!((len - d[i][j]).abs() < 1e-9);
                     assert_eq!(map.steps(i, j), p.len() - 1);
                 }
@@ -143,7 +173,12 @@ fn random_policy_maps_match_oracle() {
             for k in map.ghosts() {
                 let mut want: Vec<(usize, usize)> = (0..map.len())
                     .filter(|&v| map.node(v).visited)
-                    .filter_map(|v| g.candidates(map.node(v).viewpoint).iter().find(|c| c.viewpoint == map.node(k).viewpoint).map(|c| (v, c.view_index)))
+                    .filter_map(|v| {
+                        g.candidates(map.node(v).viewpoint)
+                            .iter()
+                            .find(|c| c.viewpoint == map.node(k).viewpoint)
+                            .map(|c| (v, c.view_index))
+                    })
                     .collect();
                 let mut got = map.node(k).seen_from.clone();
                 want.sort();
@@ -162,7 +197,12 @@ fn random_policy_maps_match_oracle() {
             }
             let pf = map.position_features(0.3, 0.0);
             let c = map.current();
-            assert!((pf[c][0] - (-0.3f64).sin() as f32).abs() < 1e-6 && pf[c][4] == 0.0 && pf[c][5] == 0.0 && pf[c][6] == 0.0);
+            assert!(
+                (pf[c][0] - (-0.3f64).sin() as f32).abs() < 1e-6
+                    && pf[c][4] == 0.0
+                    && pf[c][5] == 0.0
+                    && pf[c][6] == 0.0
+            );
             for i in 0..map.len() {
                 assert!((pf[i][5] - (map.distance(c, i) / 30.0) as f32).abs() < 1e-6);
                 assert!((pf[i][6] - map.steps(c, i) as f32 / 10.0).abs() < 1e-6);
@@ -177,7 +217,11 @@ fn random_policy_maps_match_oracle() {
 #[test]
 fn exhaustion_stop_and_bad_actions() {
     use vln::graph::NodeSpec;
-    let p = |id: &str, x: f64| NodeSpec { id: id.into(), position: [x, 0.0, 0.0], height: 1.5 };
+    let p = |id: &str, x: f64| NodeSpec {
+        id: id.into(),
+        position: [x, 0.0, 0.0],
+        height: 1.5,
+    };
     let g = Arc::new(ScanGraph::build("two", vec![p("a", 0.0), p("b", 2.0)], &[(0, 1)]).unwrap());
     let mut map = TopoMap::new(g.clone(), 0);
     assert_eq!(map.ghosts().collect::<Vec<_>>(), vec![1]);
@@ -188,10 +232,20 @@ fn exhaustion_stop_and_bad_actions() {
     let conn = conn();
     let scan = conn.scans().unwrap()[0].clone();
     let gr = conn.scan(&scan).unwrap();
-    let spec = EpisodeSpec { instr_id: "x".into(), scan: scan.clone(), start: gr.id(0).into(), heading: 0.0, path: vec![], goals: vec![gr.id(0).into()] };
+    let spec = EpisodeSpec {
+        instr_id: "x".into(),
+        scan: scan.clone(),
+        start: gr.id(0).into(),
+        heading: 0.0,
+        path: vec![],
+        goals: vec![gr.id(0).into()],
+    };
     let mut ep = Episode::new(&conn, spec.clone()).unwrap();
     assert_eq!(ep.expert(), Action::Stop, "already at the goal");
-    assert!(ep.step(Action::MoveTo(0)).is_err(), "moving to the current node");
+    assert!(
+        ep.step(Action::MoveTo(0)).is_err(),
+        "moving to the current node"
+    );
     assert!(ep.step(Action::MoveTo(10_000)).is_err());
     ep.step(Action::Stop).unwrap();
     assert_eq!(ep.status(), Status::Stopped);

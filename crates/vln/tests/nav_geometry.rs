@@ -25,13 +25,22 @@ fn view_angles() {
 }
 
 fn star() -> ScanGraph {
-    let p = |id: &str, x: f64, y: f64, z: f64| NodeSpec { id: id.into(), position: [x, y, z], height: 1.5 };
+    let p = |id: &str, x: f64, y: f64, z: f64| NodeSpec {
+        id: id.into(),
+        position: [x, y, z],
+        height: 1.5,
+    };
     let nodes = vec![
         p("o", 0.0, 0.0, 0.0),
-        p("east", 2.0, 0.0, 0.0),   // heading 90 deg, level -> view 15
+        p("east", 2.0, 0.0, 0.0),       // heading 90 deg, level -> view 15
         p("north_up", 0.0, 2.0, 2.0), // heading 0, elevation 45 deg -> view 24 (offset 15) not 12 (45)
         p("sw_down", -1.0, -1.0, -1.0), // heading 225 deg, elevation -35.3 deg -> between views 7 and 8 (210/240), row 0
-        p("h50", 50f64.to_radians().sin(), 50f64.to_radians().cos(), 0.0), // 50 deg: view 14 (60) offset 10 beats 13 (30) offset 20
+        p(
+            "h50",
+            50f64.to_radians().sin(),
+            50f64.to_radians().cos(),
+            0.0,
+        ), // 50 deg: view 14 (60) offset 10 beats 13 (30) offset 20
     ];
     ScanGraph::build("star", nodes, &[(0, 1), (0, 2), (0, 3), (0, 4)]).unwrap()
 }
@@ -41,10 +50,18 @@ fn hand_placed_neighbours() {
     let g = star();
     let c = g.candidates(0);
     assert_eq!(c.len(), 4);
-    let by = |id: &str| *c.iter().find(|c| c.viewpoint == g.index_of(id).unwrap()).unwrap();
+    let by = |id: &str| {
+        *c.iter()
+            .find(|c| c.viewpoint == g.index_of(id).unwrap())
+            .unwrap()
+    };
     let e = by("east");
     assert_eq!(e.view_index, 15);
-    assert!((e.heading - PI / 2.0).abs() < 1e-12 && e.elevation.abs() < 1e-12 && (e.distance - 2.0).abs() < 1e-12);
+    assert!(
+        (e.heading - PI / 2.0).abs() < 1e-12
+            && e.elevation.abs() < 1e-12
+            && (e.distance - 2.0).abs() < 1e-12
+    );
     let n = by("north_up");
     assert_eq!(n.view_index, 24);
     assert!((n.elevation - PI / 4.0).abs() < 1e-12 && n.heading.abs() < 1e-12);
@@ -63,6 +80,11 @@ fn hand_placed_neighbours() {
 #[test]
 fn fixture_candidates_match_brute_force() {
     let conn = Connectivity::new(fixtures().join("connectivity")).unwrap();
-    let checked: usize = conn.scans().unwrap().iter().map(|s| check_scan_candidates(&conn, s)).sum();
+    let checked: usize = conn
+        .scans()
+        .unwrap()
+        .iter()
+        .map(|s| check_scan_candidates(&conn, s))
+        .sum();
     assert!(checked > 500, "{checked}");
 }

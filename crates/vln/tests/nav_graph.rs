@@ -9,12 +9,22 @@ use vln::Error;
 mod nav_common;
 
 fn node(id: &str, x: f64, y: f64) -> NodeSpec {
-    NodeSpec { id: id.into(), position: [x, y, 0.0], height: 1.5 }
+    NodeSpec {
+        id: id.into(),
+        position: [x, y, 0.0],
+        height: 1.5,
+    }
 }
 
 /// A 3-4-5 right triangle plus a tail: a(0,0) b(3,0) c(3,4) d(3,6); edges a-b, b-c, a-c, c-d.
 fn triangle() -> ScanGraph {
-    let nodes = vec![node("a", 0.0, 0.0), node("b", 3.0, 0.0), node("c", 3.0, 4.0), node("d", 3.0, 6.0), node("e", 9.0, 9.0)];
+    let nodes = vec![
+        node("a", 0.0, 0.0),
+        node("b", 3.0, 0.0),
+        node("c", 3.0, 4.0),
+        node("d", 3.0, 6.0),
+        node("e", 9.0, 9.0),
+    ];
     ScanGraph::build("tri", nodes, &[(0, 1), (1, 2), (0, 2), (2, 3)]).unwrap()
 }
 
@@ -26,8 +36,14 @@ fn hand_computed_distances_and_paths() {
     assert_eq!(g.distance(ix("a"), ix("c")), 5.0); // direct edge beats 3 + 4
     assert_eq!(g.distance(ix("b"), ix("d")), 6.0);
     assert_eq!(g.distance(ix("a"), ix("d")), 7.0);
-    assert_eq!(g.path(ix("a"), ix("d")).unwrap(), vec![ix("a"), ix("c"), ix("d")]);
-    assert_eq!(g.path(ix("d"), ix("b")).unwrap(), vec![ix("d"), ix("c"), ix("b")]);
+    assert_eq!(
+        g.path(ix("a"), ix("d")).unwrap(),
+        vec![ix("a"), ix("c"), ix("d")]
+    );
+    assert_eq!(
+        g.path(ix("d"), ix("b")).unwrap(),
+        vec![ix("d"), ix("c"), ix("b")]
+    );
     assert_eq!(g.path(ix("b"), ix("b")).unwrap(), vec![ix("b")]);
     // e is isolated.
     assert!(g.distance(ix("a"), ix("e")).is_infinite());
@@ -68,18 +84,35 @@ fn invalid_msg(text: &str) -> String {
 
 #[test]
 fn validation_names_file_viewpoint_and_field() {
-    let asym = serde_json::to_string(&vec![vp("v0", 0.0, true, &[false, true]), vp("v1", 1.0, true, &[false, false])]).unwrap();
+    let asym = serde_json::to_string(&vec![
+        vp("v0", 0.0, true, &[false, true]),
+        vp("v1", 1.0, true, &[false, false]),
+    ])
+    .unwrap();
     let m = invalid_msg(&asym);
-    assert!(m.contains("dir/s_connectivity.json") && m.contains("v0") && m.contains("unobstructed"), "{m}");
+    assert!(
+        m.contains("dir/s_connectivity.json") && m.contains("v0") && m.contains("unobstructed"),
+        "{m}"
+    );
 
     let mut bad_pose = vp("v0", 0.0, true, &[false]);
     bad_pose["pose"] = serde_json::json!([1.0, 2.0]);
     let m = invalid_msg(&serde_json::to_string(&vec![bad_pose]).unwrap());
-    assert!(m.contains("v0") && m.contains("pose") && m.contains("16"), "{m}");
+    assert!(
+        m.contains("v0") && m.contains("pose") && m.contains("16"),
+        "{m}"
+    );
 
-    let short = serde_json::to_string(&vec![vp("v0", 0.0, true, &[false]), vp("v1", 1.0, true, &[false])]).unwrap();
+    let short = serde_json::to_string(&vec![
+        vp("v0", 0.0, true, &[false]),
+        vp("v1", 1.0, true, &[false]),
+    ])
+    .unwrap();
     let m = invalid_msg(&short);
-    assert!(m.contains("unobstructed") && m.contains("expected 2"), "{m}");
+    assert!(
+        m.contains("unobstructed") && m.contains("expected 2"),
+        "{m}"
+    );
 
     let e = ScanGraph::from_json("s", "x.json".as_ref(), "{\"not\": 1}").unwrap_err();
     assert!(matches!(e, Error::Json { .. }) && e.to_string().contains("x.json"));
@@ -89,7 +122,10 @@ fn validation_names_file_viewpoint_and_field() {
 fn missing_scan_is_a_clear_error() {
     let conn = Connectivity::new(fixtures().join("connectivity")).unwrap();
     let e = conn.scan("noSuchScan").unwrap_err();
-    assert!(matches!(e, Error::NotFound { .. }) && e.to_string().contains("noSuchScan"), "{e}");
+    assert!(
+        matches!(e, Error::NotFound { .. }) && e.to_string().contains("noSuchScan"),
+        "{e}"
+    );
     assert!(Connectivity::new(fixtures().join("no_such_dir")).is_err());
 }
 
@@ -108,13 +144,19 @@ fn fixture_scans_match_floyd_warshall_and_paths_are_shortest_walks() {
                 let j = g.index_of(idb).unwrap();
                 assert_eq!(g.is_edge(i, j), adj[a][b]);
                 let (got, want) = (g.distance(i, j), d[a][b]);
-                assert!(got == want || (got - want).abs() < 1e-9, "{scan} {ida} {idb}: {got} vs {want}");
+                assert!(
+                    got == want || (got - want).abs() < 1e-9,
+                    "{scan} {ida} {idb}: {got} vs {want}"
+                );
                 if let Some(p) = g.path(i, j) {
                     assert_eq!((p[0], *p.last().unwrap()), (i, j));
-                    let len: f64 = p.windows(2).map(|w| {
-                        assert!(g.is_edge(w[0], w[1]));
-                        g.euclidean(w[0], w[1])
-                    }).sum();
+                    let len: f64 = p
+                        .windows(2)
+                        .map(|w| {
+                            assert!(g.is_edge(w[0], w[1]));
+                            g.euclidean(w[0], w[1])
+                        })
+                        .sum();
                     assert!((len - want).abs() < 1e-9);
                 } else {
                     assert!(want.is_infinite());

@@ -16,8 +16,17 @@ use vln::preds::{parse_predictions, read_predictions, write_official};
 mod nav_common;
 
 fn line() -> ScanGraph {
-    let p = |id: &str, x: f64, y: f64| NodeSpec { id: id.into(), position: [x, y, 0.0], height: 1.5 };
-    let nodes = vec![p("a", 0.0, 0.0), p("b", 3.0, 0.0), p("c", 6.0, 0.0), p("d", 6.0, 4.0)];
+    let p = |id: &str, x: f64, y: f64| NodeSpec {
+        id: id.into(),
+        position: [x, y, 0.0],
+        height: 1.5,
+    };
+    let nodes = vec![
+        p("a", 0.0, 0.0),
+        p("b", 3.0, 0.0),
+        p("c", 6.0, 0.0),
+        p("d", 6.0, 4.0),
+    ];
     ScanGraph::build("line", nodes, &[(0, 1), (1, 2), (2, 3)]).unwrap()
 }
 
@@ -30,14 +39,20 @@ fn hand_computed_r2r() {
     let g = line();
     let r = [0, 1, 2, 3]; // L_R = 10
     let s = r2r_item(&g, &[0, 1, 2], &r);
-    assert_eq!((s.ne, s.oe, s.sr, s.osr, s.tl, s.spl, s.steps), (4.0, 4.0, 0.0, 0.0, 6.0, 0.0, 2.0));
+    assert_eq!(
+        (s.ne, s.oe, s.sr, s.osr, s.tl, s.spl, s.steps),
+        (4.0, 4.0, 0.0, 0.0, 6.0, 0.0, 2.0)
+    );
     assert!(close(s.ndtw, (-1.0f64 / 3.0).exp()) && s.sdtw == 0.0);
     let pc = (3.0 + (-4.0f64 / 3.0).exp()) / 4.0;
     let epl = pc * 10.0;
     assert!(close(s.cls, pc * epl / (epl + (epl - 6.0).abs())));
 
     let s = r2r_item(&g, &[0, 1, 0, 1, 2, 3], &r);
-    assert_eq!((s.ne, s.sr, s.osr, s.tl, s.steps), (0.0, 1.0, 1.0, 16.0, 5.0));
+    assert_eq!(
+        (s.ne, s.sr, s.osr, s.tl, s.steps),
+        (0.0, 1.0, 1.0, 16.0, 5.0)
+    );
     assert!(close(s.spl, 10.0 / 16.0));
     assert!(close(s.ndtw, (-0.25f64).exp()) && close(s.sdtw, (-0.25f64).exp()));
     assert!(close(s.cls, 0.625));
@@ -56,10 +71,16 @@ fn hand_computed_r2r() {
 fn hand_computed_reverie() {
     let g = line();
     let s = reverie_item(&g, &[0, 1, 2], &[0, 1, 2, 3], &[2, 3], true);
-    assert_eq!((s.sr, s.osr, s.rgs, s.tl, s.steps), (1.0, 1.0, 1.0, 6.0, 2.0));
+    assert_eq!(
+        (s.sr, s.osr, s.rgs, s.tl, s.steps),
+        (1.0, 1.0, 1.0, 6.0, 2.0)
+    );
     assert!(close(s.spl, 1.0) && close(s.rgspl, 1.0)); // 10 / max(6, 10)
     let s = reverie_item(&g, &[0, 1, 2, 1], &[0, 1, 2], &[2], false);
-    assert_eq!((s.sr, s.osr, s.spl, s.rgs, s.rgspl), (0.0, 1.0, 0.0, 0.0, 0.0));
+    assert_eq!(
+        (s.sr, s.osr, s.spl, s.rgs, s.rgspl),
+        (0.0, 1.0, 0.0, 0.0, 0.0)
+    );
 }
 
 /// Brute-force reference metrics on viewpoint ids (DESIGN §4 formulas).
@@ -71,7 +92,10 @@ struct Oracle {
 impl Oracle {
     fn new(file: &std::path::Path) -> Self {
         let (ids, d, _) = floyd(file);
-        Oracle { ix: ids.into_iter().enumerate().map(|(i, s)| (s, i)).collect(), d }
+        Oracle {
+            ix: ids.into_iter().enumerate().map(|(i, s)| (s, i)).collect(),
+            d,
+        }
     }
     fn dist(&self, a: &str, b: &str) -> f64 {
         self.d[self.ix[a]][self.ix[b]]
@@ -84,7 +108,8 @@ impl Oracle {
         t[0][0] = 0.0;
         for i in 1..=p.len() {
             for j in 1..=r.len() {
-                t[i][j] = self.dist(p[i - 1], r[j - 1]) + t[i - 1][j].min(t[i][j - 1]).min(t[i - 1][j - 1]);
+                t[i][j] = self.dist(p[i - 1], r[j - 1])
+                    + t[i - 1][j].min(t[i][j - 1]).min(t[i - 1][j - 1]);
             }
         }
         t[p.len()][r.len()]
@@ -92,20 +117,46 @@ impl Oracle {
     fn score(&self, p: &[&str], r: &[&str]) -> [f64; 10] {
         let goal = r[r.len() - 1];
         let ne = self.dist(p[p.len() - 1], goal);
-        let oe = p.iter().map(|x| self.dist(x, goal)).fold(f64::INFINITY, f64::min);
+        let oe = p
+            .iter()
+            .map(|x| self.dist(x, goal))
+            .fold(f64::INFINITY, f64::min);
         let sr = if ne < 3.0 { 1.0 } else { 0.0 };
         let tl = self.len(p);
         let lr = self.len(r);
         let ndtw = (-self.dtw(p, r) / (3.0 * r.len() as f64)).exp();
-        let pc = r.iter().map(|x| (-p.iter().map(|y| self.dist(x, y)).fold(f64::INFINITY, f64::min) / 3.0).exp()).sum::<f64>() / r.len() as f64;
+        let pc = r
+            .iter()
+            .map(|x| {
+                (-p.iter()
+                    .map(|y| self.dist(x, y))
+                    .fold(f64::INFINITY, f64::min)
+                    / 3.0)
+                    .exp()
+            })
+            .sum::<f64>()
+            / r.len() as f64;
         let epl = pc * lr;
         let cls = pc * epl / (epl + (epl - tl).abs());
-        [ne, oe, sr, if oe < 3.0 { 1.0 } else { 0.0 }, sr * lr / tl.max(lr).max(0.01), ndtw, sr * ndtw, cls, tl, (p.len() - 1) as f64]
+        [
+            ne,
+            oe,
+            sr,
+            if oe < 3.0 { 1.0 } else { 0.0 },
+            sr * lr / tl.max(lr).max(0.01),
+            ndtw,
+            sr * ndtw,
+            cls,
+            tl,
+            (p.len() - 1) as f64,
+        ]
     }
 }
 
 fn as_array(s: &R2rScores) -> [f64; 10] {
-    [s.ne, s.oe, s.sr, s.osr, s.spl, s.ndtw, s.sdtw, s.cls, s.tl, s.steps]
+    [
+        s.ne, s.oe, s.sr, s.osr, s.spl, s.ndtw, s.sdtw, s.cls, s.tl, s.steps,
+    ]
 }
 
 fn conn() -> Connectivity {
@@ -113,7 +164,11 @@ fn conn() -> Connectivity {
 }
 
 fn r2r_gt() -> GroundTruth {
-    GroundTruth::load(Task::R2r, &fixtures().join("r2r/R2R_val_unseen_subset.json")).unwrap()
+    GroundTruth::load(
+        Task::R2r,
+        &fixtures().join("r2r/R2R_val_unseen_subset.json"),
+    )
+    .unwrap()
 }
 
 #[test]
@@ -124,7 +179,9 @@ fn random_walks_match_brute_force_in_both_formats() {
     ids.sort();
     let mut seed = 0x9e3779b97f4a7c15u64;
     let mut rnd = |n: usize| {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((seed >> 33) % n as u64) as usize
     };
     let (mut official, mut duet, mut walks) = (Vec::new(), Vec::new(), Vec::new());
@@ -162,8 +219,16 @@ fn random_walks_match_brute_force_in_both_formats() {
         duet.push(json!({"instr_id": id, "trajectory": actions}));
         walks.push(walk);
     }
-    let oracles: HashMap<String, Oracle> = conn.scans().unwrap().into_iter().map(|s| (s.clone(), Oracle::new(&conn.file_of(&s)))).collect();
-    for text in [serde_json::to_string(&official).unwrap(), serde_json::to_string(&duet).unwrap()] {
+    let oracles: HashMap<String, Oracle> = conn
+        .scans()
+        .unwrap()
+        .into_iter()
+        .map(|s| (s.clone(), Oracle::new(&conn.file_of(&s))))
+        .collect();
+    for text in [
+        serde_json::to_string(&official).unwrap(),
+        serde_json::to_string(&duet).unwrap(),
+    ] {
         let preds = parse_predictions("p.json".as_ref(), &text).unwrap();
         let rep = score_predictions(&gt, &conn, None, &preds).unwrap();
         assert!(rep.errors.is_empty(), "{:?}", rep.errors);
@@ -174,9 +239,15 @@ fn random_walks_match_brute_force_in_both_formats() {
             let p: Vec<&str> = walk.iter().map(String::as_str).collect();
             let r: Vec<&str> = g.path.iter().map(String::as_str).collect();
             let want = oracles[&g.scan].score(&p, &r);
-            let ItemScores::R2r(s) = item.scores else { panic!() };
+            let ItemScores::R2r(s) = item.scores else {
+                panic!()
+            };
             for (k, (a, b)) in as_array(&s).iter().zip(want).enumerate() {
-                assert!((a - b).abs() < 1e-6, "{} metric {k}: {a} vs {b}", item.instr_id);
+                assert!(
+                    (a - b).abs() < 1e-6,
+                    "{} metric {k}: {a} vs {b}",
+                    item.instr_id
+                );
                 sums[k] += b;
             }
         }
@@ -185,7 +256,10 @@ fn random_walks_match_brute_force_in_both_formats() {
         assert!((means["sr"].as_f64().unwrap() - 100.0 * sums[2] / n).abs() < 1e-6);
         assert!((means["ne"].as_f64().unwrap() - sums[0] / n).abs() < 1e-6);
         assert!((means["cls"].as_f64().unwrap() - 100.0 * sums[7] / n).abs() < 1e-6);
-        assert!(sums[2] > 0.0 && sums[2] < n, "walks mix successes and failures");
+        assert!(
+            sums[2] > 0.0 && sums[2] < n,
+            "walks mix successes and failures"
+        );
     }
 }
 
@@ -198,7 +272,10 @@ fn fixture_shortest_agent_scores_100() {
     assert!(rep.errors.is_empty(), "{:?}", rep.errors);
     assert_eq!((rep.items.len(), rep.unpredicted), (204, 0));
     let m = rep.means_json();
-    assert!(close(m["sr"].as_f64().unwrap(), 100.0) && close(m["spl"].as_f64().unwrap(), 100.0), "{m}");
+    assert!(
+        close(m["sr"].as_f64().unwrap(), 100.0) && close(m["spl"].as_f64().unwrap(), 100.0),
+        "{m}"
+    );
     assert!(close(m["ne"].as_f64().unwrap(), 0.0) && close(m["osr"].as_f64().unwrap(), 100.0));
     assert!(m["ndtw"].as_f64().unwrap() <= 100.0 && m["ndtw"].as_f64().unwrap() > 90.0);
 
@@ -214,7 +291,9 @@ fn fixture_shortest_agent_scores_100() {
     rep.write_per_item(&dir.join("items.jsonl")).unwrap();
     let rows = std::fs::read_to_string(dir.join("items.jsonl")).unwrap();
     let first: Value = serde_json::from_str(rows.lines().next().unwrap()).unwrap();
-    for k in ["instr_id", "ne", "oe", "sr", "osr", "spl", "ndtw", "sdtw", "cls", "tl", "steps"] {
+    for k in [
+        "instr_id", "ne", "oe", "sr", "osr", "spl", "ndtw", "sdtw", "cls", "tl", "steps",
+    ] {
         assert!(first.get(k).is_some(), "per-item row lacks {k}: {first}");
     }
     assert_eq!(first["sr"], json!(1.0));
@@ -234,8 +313,19 @@ fn invalid_items_are_reported_not_scored() {
     let far = (0..g.len()).find(|&j| j != s && !g.is_edge(s, j)).unwrap();
     let other = g.id(g.neighbours(s)[0].0).to_string();
     let mut bad_gt = gt.items.clone();
-    bad_gt.insert("missing_scan_0".into(), vln::metrics::ground_truth::GtItem { scan: "noSuchScan".into(), path: vec!["x".into(), "y".into()], obj_id: None });
-    let gt2 = GroundTruth { task: Task::R2r, file: gt.file.clone(), items: bad_gt };
+    bad_gt.insert(
+        "missing_scan_0".into(),
+        vln::metrics::ground_truth::GtItem {
+            scan: "noSuchScan".into(),
+            path: vec!["x".into(), "y".into()],
+            obj_id: None,
+        },
+    );
+    let gt2 = GroundTruth {
+        task: Task::R2r,
+        file: gt.file.clone(),
+        items: bad_gt,
+    };
     let text = json!([
         {"instr_id": "999999_0", "trajectory": [[start, 0.0, 0.0]]},
         {"instr_id": p0.instr_id, "trajectory": [[other, 0.0, 0.0]]},
@@ -251,31 +341,59 @@ fn invalid_items_are_reported_not_scored() {
     let gi = &gt.items[&jump.instr_id];
     let g3 = conn.scan(&gi.scan).unwrap();
     let s3 = g3.index_of(&gi.path[0]).unwrap();
-    let far3 = (0..g3.len()).find(|&j| j != s3 && !g3.is_edge(s3, j)).unwrap();
+    let far3 = (0..g3.len())
+        .find(|&j| j != s3 && !g3.is_edge(s3, j))
+        .unwrap();
     jump.trajectory = vec![
-        vln::preds::TrajPoint { viewpoint: gi.path[0].clone(), heading: None, elevation: None },
-        vln::preds::TrajPoint { viewpoint: g3.id(far3).to_string(), heading: None, elevation: None },
+        vln::preds::TrajPoint {
+            viewpoint: gi.path[0].clone(),
+            heading: None,
+            elevation: None,
+        },
+        vln::preds::TrajPoint {
+            viewpoint: g3.id(far3).to_string(),
+            heading: None,
+            elevation: None,
+        },
     ];
     preds.push(jump);
     let _ = far;
     let rep = score_predictions(&gt2, &conn, None, &preds).unwrap();
-    let msgs: Vec<String> = rep.errors.iter().map(|e| format!("{}: {}", e.instr_id, e.msg)).collect();
+    let msgs: Vec<String> = rep
+        .errors
+        .iter()
+        .map(|e| format!("{}: {}", e.instr_id, e.msg))
+        .collect();
     assert_eq!(rep.errors.len(), 6, "{msgs:#?}");
     assert_eq!(rep.items.len(), 1, "only the first copy of good[2] scores");
     let has = |id: &str, s: &str| msgs.iter().any(|m| m.starts_with(id) && m.contains(s));
     assert!(has("999999_0", "unknown instr_id"), "{msgs:#?}");
     assert!(has(&p0.instr_id, "starts at"), "{msgs:#?}");
-    assert!(has(&good[1].instr_id, "unknown viewpoint nonexistentviewpoint"), "{msgs:#?}");
+    assert!(
+        has(&good[1].instr_id, "unknown viewpoint nonexistentviewpoint"),
+        "{msgs:#?}"
+    );
     assert!(has(&good[2].instr_id, "duplicate"), "{msgs:#?}");
     assert!(has("missing_scan_0", "noSuchScan"), "{msgs:#?}");
     assert!(has(&good[3].instr_id, "not connected"), "{msgs:#?}");
 
-    let e = parse_predictions("p.json".as_ref(), r#"[{"instr_id": "1_0", "trajectory": [[1, 2]]}]"#).unwrap_err();
-    assert!(e.to_string().contains("p.json") && e.to_string().contains("1_0 trajectory[0]"), "{e}");
+    let e = parse_predictions(
+        "p.json".as_ref(),
+        r#"[{"instr_id": "1_0", "trajectory": [[1, 2]]}]"#,
+    )
+    .unwrap_err();
+    assert!(
+        e.to_string().contains("p.json") && e.to_string().contains("1_0 trajectory[0]"),
+        "{e}"
+    );
 }
 
 fn reverie() -> (GroundTruth, Obj2Vps) {
-    let gt = GroundTruth::load(Task::Reverie, &fixtures().join("nav_reverie/REVERIE_val_unseen_subset.json")).unwrap();
+    let gt = GroundTruth::load(
+        Task::Reverie,
+        &fixtures().join("nav_reverie/REVERIE_val_unseen_subset.json"),
+    )
+    .unwrap();
     let o = Obj2Vps::load(&fixtures().join("nav_reverie/BBox"), None).unwrap();
     (gt, o)
 }
@@ -299,28 +417,41 @@ fn reverie_gt_walk_scores_100_and_grounding_counts() {
         }
     }
     let n = preds.len() as f64;
-    let m = score_predictions(&gt, &conn, Some(&o), &preds).unwrap().means_json();
-    assert!(close(m["rgs"].as_f64().unwrap(), 100.0 * (n / 2.0).floor() / n), "{m}");
+    let m = score_predictions(&gt, &conn, Some(&o), &preds)
+        .unwrap()
+        .means_json();
+    assert!(
+        close(m["rgs"].as_f64().unwrap(), 100.0 * (n / 2.0).floor() / n),
+        "{m}"
+    );
     assert!(close(m["sr"].as_f64().unwrap(), 100.0));
     for p in &mut preds {
         p.trajectory.truncate(1);
     }
     let rep = score_predictions(&gt, &conn, Some(&o), &preds).unwrap();
     for it in &rep.items {
-        let ItemScores::Reverie(s) = it.scores else { panic!() };
+        let ItemScores::Reverie(s) = it.scores else {
+            panic!()
+        };
         let g = &gt.items[&it.instr_id];
         let goals = o.goals(&g.scan, g.obj_id.as_deref().unwrap()).unwrap();
         assert_eq!(s.sr, if goals.contains(&g.path[0]) { 1.0 } else { 0.0 });
         assert_eq!((s.tl, s.steps), (0.0, 0.0));
     }
-    assert!(score_predictions(&gt, &conn, None, &preds).is_err(), "REVERIE without BBoxes");
+    assert!(
+        score_predictions(&gt, &conn, None, &preds).is_err(),
+        "REVERIE without BBoxes"
+    );
 }
 
 #[test]
 fn merged_bboxes_file_gives_the_same_goals() {
     let dir = fixtures().join("nav_reverie/BBox");
     let mut merged = serde_json::Map::new();
-    let mut names: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    let mut names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
     names.sort();
     for f in &names {
         let v: Value = serde_json::from_str(&std::fs::read_to_string(f).unwrap()).unwrap();
@@ -339,6 +470,9 @@ fn merged_bboxes_file_gives_the_same_goals() {
         let o = g.obj_id.as_deref().unwrap();
         assert_eq!(a.goals(&g.scan, o), b.goals(&g.scan, o));
         // The GT path ends where the object is visible.
-        assert!(a.goals(&g.scan, o).unwrap().contains(g.path.last().unwrap()));
+        assert!(a
+            .goals(&g.scan, o)
+            .unwrap()
+            .contains(g.path.last().unwrap()));
     }
 }

@@ -28,7 +28,10 @@ fn all_ground_truth_paths_are_connected_walks() {
     let mut files = Vec::new();
     for s in ["train", "val_seen", "val_unseen", "test"] {
         files.push((Task::R2r, data().join(format!("R2R/R2R_{s}.json"))));
-        files.push((Task::Reverie, data().join(format!("REVERIE/REVERIE_{s}.json"))));
+        files.push((
+            Task::Reverie,
+            data().join(format!("REVERIE/REVERIE_{s}.json")),
+        ));
     }
     let mut walks = 0;
     for (task, file) in files {
@@ -36,9 +39,23 @@ fn all_ground_truth_paths_are_connected_walks() {
         assert!(!gt.items.is_empty());
         for (id, item) in &gt.items {
             let g = conn.scan(&item.scan).unwrap();
-            let ix: Vec<usize> = item.path.iter().map(|v| g.index_of(v).unwrap_or_else(|| panic!("{}: {id}: {v} not in {}", file.display(), item.scan))).collect();
+            let ix: Vec<usize> = item
+                .path
+                .iter()
+                .map(|v| {
+                    g.index_of(v).unwrap_or_else(|| {
+                        panic!("{}: {id}: {v} not in {}", file.display(), item.scan)
+                    })
+                })
+                .collect();
             for w in ix.windows(2) {
-                assert!(g.is_edge(w[0], w[1]), "{}: {id}: {} -> {} is not an edge", file.display(), g.id(w[0]), g.id(w[1]));
+                assert!(
+                    g.is_edge(w[0], w[1]),
+                    "{}: {id}: {} -> {} is not an edge",
+                    file.display(),
+                    g.id(w[0]),
+                    g.id(w[1])
+                );
             }
             walks += 1;
         }
@@ -53,7 +70,11 @@ fn shortest_agent_scores_100_on_val_unseen() {
     let gt = GroundTruth::load(Task::R2r, &data().join("R2R/R2R_val_unseen.json")).unwrap();
     let preds = read_predictions(&data().join("R2R/val_unseen_shortest_agent.json")).unwrap();
     let rep = score_predictions(&gt, &conn, None, &preds).unwrap();
-    assert!(rep.errors.is_empty(), "{:?}", &rep.errors[..rep.errors.len().min(5)]);
+    assert!(
+        rep.errors.is_empty(),
+        "{:?}",
+        &rep.errors[..rep.errors.len().min(5)]
+    );
     assert_eq!((rep.items.len(), rep.unpredicted), (2349, 0));
     let m = rep.means_json();
     assert!((m["sr"].as_f64().unwrap() - 100.0).abs() < 1e-9, "{m}");
@@ -66,7 +87,11 @@ fn shortest_agent_scores_100_on_val_unseen() {
 #[ignore = "needs COSMO_DATA (real data)"]
 fn reverie_gt_walks_score_100_on_val_unseen() {
     let conn = conn();
-    let gt = GroundTruth::load(Task::Reverie, &data().join("REVERIE/REVERIE_val_unseen.json")).unwrap();
+    let gt = GroundTruth::load(
+        Task::Reverie,
+        &data().join("REVERIE/REVERIE_val_unseen.json"),
+    )
+    .unwrap();
     let scans = gt.items.values().map(|g| g.scan.clone()).collect();
     let o = Obj2Vps::load(&data().join("REVERIE/BBox"), Some(&scans)).unwrap();
     let preds: Vec<Prediction> = gt
@@ -74,12 +99,24 @@ fn reverie_gt_walks_score_100_on_val_unseen() {
         .iter()
         .map(|(id, g)| Prediction {
             instr_id: id.clone(),
-            trajectory: g.path.iter().map(|v| TrajPoint { viewpoint: v.clone(), heading: None, elevation: None }).collect(),
+            trajectory: g
+                .path
+                .iter()
+                .map(|v| TrajPoint {
+                    viewpoint: v.clone(),
+                    heading: None,
+                    elevation: None,
+                })
+                .collect(),
             pred_obj_id: g.obj_id.clone(),
         })
         .collect();
     let rep = score_predictions(&gt, &conn, Some(&o), &preds).unwrap();
-    assert!(rep.errors.is_empty(), "{:?}", &rep.errors[..rep.errors.len().min(5)]);
+    assert!(
+        rep.errors.is_empty(),
+        "{:?}",
+        &rep.errors[..rep.errors.len().min(5)]
+    );
     let m = rep.means_json();
     for k in ["sr", "spl", "rgs", "rgspl"] {
         assert!((m[k].as_f64().unwrap() - 100.0).abs() < 1e-9, "{k}: {m}");

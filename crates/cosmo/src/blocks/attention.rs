@@ -27,22 +27,43 @@ pub struct MultiHeadAttention {
 
 impl AttentionConfig {
     pub fn init(&self, device: &Device) -> MultiHeadAttention {
-        assert!(self.d_model % self.heads == 0, "d_model {} not divisible by heads {}", self.d_model, self.heads);
+        assert!(
+            self.d_model % self.heads == 0,
+            "d_model {} not divisible by heads {}",
+            self.d_model,
+            self.heads
+        );
         let lin = || LinearConfig::new(self.d_model, self.d_model).init(device);
-        MultiHeadAttention { query: lin(), key: lin(), value: lin(), out: lin(), heads: self.heads }
+        MultiHeadAttention {
+            query: lin(),
+            key: lin(),
+            value: lin(),
+            out: lin(),
+            heads: self.heads,
+        }
     }
 }
 
 /// Additive key mask [B,1,1,Sk] from a validity mask [B,Sk]: 0 valid, MASKED padded.
 pub fn additive_mask(mask: &Tensor<2, Bool>) -> Tensor<4> {
     let [b, s] = mask.dims();
-    mask.clone().bool_not().float().mul_scalar(MASKED).reshape([b, 1, 1, s])
+    mask.clone()
+        .bool_not()
+        .float()
+        .mul_scalar(MASKED)
+        .reshape([b, 1, 1, s])
 }
 
 impl MultiHeadAttention {
     /// q_in [B,Sq,D] attends to kv [B,Sk,D]; mask_add [B,1,1,Sk] (see
     /// [`additive_mask`]); bias [B,Sq,Sk] added to every head's logits.
-    pub fn forward(&self, q_in: Tensor<3>, kv: Tensor<3>, mask_add: Tensor<4>, bias: Option<Tensor<3>>) -> Tensor<3> {
+    pub fn forward(
+        &self,
+        q_in: Tensor<3>,
+        kv: Tensor<3>,
+        mask_add: Tensor<4>,
+        bias: Option<Tensor<3>>,
+    ) -> Tensor<3> {
         let [b, sq, d] = q_in.dims();
         let sk = kv.dims()[1];
         let h = self.heads;
@@ -51,7 +72,8 @@ impl MultiHeadAttention {
         let q = split(ops::linear(&self.query, q_in), sq);
         let k = split(ops::linear(&self.key, kv.clone()), sk);
         let v = split(ops::linear(&self.value, kv), sk);
-        let mut logits = ops::matmul(q, k.swap_dims(2, 3)).mul_scalar(1.0 / (hd as f64).sqrt()) + mask_add;
+        let mut logits =
+            ops::matmul(q, k.swap_dims(2, 3)).mul_scalar(1.0 / (hd as f64).sqrt()) + mask_add;
         if let Some(bias) = bias {
             logits = logits + bias.unsqueeze_dim::<4>(1);
         }
@@ -136,7 +158,9 @@ impl TransformerLayer {
     pub fn forward(&self, x: Tensor<3>, mask_add: Tensor<4>, bias: Option<Tensor<3>>) -> Tensor<3> {
         if self.pre_ln {
             let h = self.attn_norm.forward(x.clone());
-            let x = x + self.dropout.forward(self.attn.forward(h.clone(), h, mask_add, bias));
+            let x = x + self
+                .dropout
+                .forward(self.attn.forward(h.clone(), h, mask_add, bias));
             let h = self.ffn_norm.forward(x.clone());
             x + self.dropout.forward(self.ffn.forward(h))
         } else {

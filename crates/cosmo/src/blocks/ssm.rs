@@ -53,13 +53,25 @@ impl SsmConfig {
         let conv_bias = Tensor::<1>::random([e], Distribution::Uniform(-bound, bound), device);
         let dt_std = 1.0 / (r as f64).sqrt();
         let mut dt_proj = LinearConfig::new(r, e).init(device);
-        dt_proj.weight = Param::from_tensor(Tensor::random([r, e], Distribution::Uniform(-dt_std, dt_std), device));
+        dt_proj.weight = Param::from_tensor(Tensor::random(
+            [r, e],
+            Distribution::Uniform(-dt_std, dt_std),
+            device,
+        ));
         // bias = softplus^-1(dt), dt log-uniform in [1e-3, 0.1] (Mamba's dt init).
         let (lo, hi) = (1e-3f64.ln(), 0.1f64.ln());
-        let dt = Tensor::<1>::random([e], Distribution::Uniform(0.0, 1.0), device).mul_scalar(hi - lo).add_scalar(lo).exp().clamp_min(1e-4);
+        let dt = Tensor::<1>::random([e], Distribution::Uniform(0.0, 1.0), device)
+            .mul_scalar(hi - lo)
+            .add_scalar(lo)
+            .exp()
+            .clamp_min(1e-4);
         let dt_bias = (dt.clone().exp() - 1.0).log();
         dt_proj.bias = Some(Param::from_tensor(dt_bias));
-        let a = Tensor::<1, Int>::arange(1..n as i64 + 1, device).float().log().reshape([1, n]).expand([e, n]);
+        let a = Tensor::<1, Int>::arange(1..n as i64 + 1, device)
+            .float()
+            .log()
+            .reshape([1, n])
+            .expand([e, n]);
         SsmCore {
             conv_weight: Param::from_tensor(conv_weight),
             conv_bias: Param::from_tensor(conv_bias),
@@ -145,20 +157,28 @@ impl SsmCore {
     pub fn prepare(&self, u_in: Tensor<3>, valid: &Tensor<2, Bool>) -> ScanInputs {
         let (r, n) = (self.dt_rank, self.d_state);
         let u_in = layout::zero_masked(u_in, valid);
-        let u = activation::silu(ops::causal_conv1d(u_in, self.conv_weight.val(), self.conv_bias.val()));
+        let u = activation::silu(ops::causal_conv1d(
+            u_in,
+            self.conv_weight.val(),
+            self.conv_bias.val(),
+        ));
         let u = layout::zero_masked(u, valid);
         let proj = ops::linear(&self.x_proj, u.clone());
         let dt = proj.clone().narrow(2, 0, r);
         let b = proj.clone().narrow(2, r, n);
         let c = self.with_c.then(|| proj.narrow(2, r + n, n));
-        let delta = layout::zero_masked(activation::softplus(ops::linear(&self.dt_proj, dt), 1.0), valid);
+        let delta = layout::zero_masked(
+            activation::softplus(ops::linear(&self.dt_proj, dt), 1.0),
+            valid,
+        );
         ScanInputs { u, delta, b, c }
     }
 
     /// The full scan y [B,T,E] over u_in (needs `with_c`).
     pub fn scan(&self, u_in: Tensor<3>, valid: &Tensor<2, Bool>) -> Tensor<3> {
         let s = self.prepare(u_in, valid);
-        let c = s.c.expect("scan needs C from x_proj (core built with with_c)");
+        let c =
+            s.c.expect("scan needs C from x_proj (core built with with_c)");
         ops::selective_scan(s.u, s.delta, self.a(), s.b, c, self.d.val())
     }
 }
@@ -220,7 +240,13 @@ impl Cs3 {
         let u_in = ops::linear(&self.in_proj_y, layout::gather_steps(text, idx));
         let s = self.core.prepare(u_in, &valid);
         let h = ops::selective_scan_final_state(s.u.clone(), s.delta, self.core.a(), s.b);
-        let last = text_mask.clone().int().sum_dim(1).mul_scalar(2).sub_scalar(1).clamp_min(0);
+        let last = text_mask
+            .clone()
+            .int()
+            .sum_dim(1)
+            .mul_scalar(2)
+            .sub_scalar(1)
+            .clamp_min(0);
         let u_last = layout::gather_steps(s.u, last).reshape([b, h.dims()[1]]);
         Cs3Text { h, u_last }
     }
@@ -273,7 +299,13 @@ impl MambaBlock {
     }
 
     /// Over [x | text] valid tokens, keeping x's outputs (CS3 replacement).
-    pub fn forward_concat(&self, x: Tensor<3>, mask: &Tensor<2, Bool>, text: Tensor<3>, text_mask: &Tensor<2, Bool>) -> Tensor<3> {
+    pub fn forward_concat(
+        &self,
+        x: Tensor<3>,
+        mask: &Tensor<2, Bool>,
+        text: Tensor<3>,
+        text_mask: &Tensor<2, Bool>,
+    ) -> Tensor<3> {
         let s = x.dims()[1];
         let (idx, valid) = layout::concat(mask, text_mask);
         let seq = layout::gather_steps(Tensor::cat(vec![x.clone(), text], 1), idx);

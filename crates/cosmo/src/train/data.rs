@@ -53,9 +53,20 @@ impl NavData {
             let text = synth::write::connectivity_json(world, h).to_string();
             atomic_write(&conn_dir.join(format!("{}_connectivity.json", house.scan)), text.as_bytes())?;
         }
+        let vocab = WordVocab::build(world.r2r_split(Split::Train).flat_map(|it| it.instructions.iter().map(String::as_str)));
+        // DUET's preprocessed layout: the token ids ride along as `instr_encodings`.
         for sp in synth::SPLITS {
-            let text = synth::write::r2r_json(world, sp).to_string();
-            atomic_write(&dir.join("R2R").join(format!("R2R_{}.json", sp.name())), text.as_bytes())?;
+            let mut v = synth::write::r2r_json(world, sp);
+            for item in v.as_array_mut().into_iter().flatten() {
+                let enc: Vec<Vec<u32>> = item["instructions"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .map(|t| vocab.encode(t.as_str().unwrap_or(""), max_len))
+                    .collect();
+                item["instr_encodings"] = serde_json::json!(enc);
+            }
+            atomic_write(&dir.join("R2R").join(format!("R2R_{}.json", sp.name())), v.to_string().as_bytes())?;
         }
         atomic_write(&dir.join("synth.json"), synth::write::config_json(&world.config).to_string().as_bytes())?;
         let conn = Connectivity::new(&conn_dir).map_err(vln_err)?;
@@ -63,7 +74,6 @@ impl NavData {
         for house in &world.houses {
             graphs.insert(house.scan.clone(), conn.scan(&house.scan).map_err(vln_err)?);
         }
-        let vocab = WordVocab::build(world.r2r_split(Split::Train).flat_map(|it| it.instructions.iter().map(String::as_str)));
         let mut splits = BTreeMap::new();
         for split in [Split::Train, Split::ValSeen, Split::ValUnseen] {
             let mut items = Vec::new();

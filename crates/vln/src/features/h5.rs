@@ -23,11 +23,23 @@ pub(crate) struct H5File {
 /// Runs a reader call, turning both its errors and any panic inside the
 /// reader (a malformed file reaching an unchecked path) into an `Invalid`
 /// error: a corrupted file must never take the process down.
-fn guarded<T>(path: &Path, key: &str, f: impl FnOnce() -> std::result::Result<T, hdf5_pure::Error>) -> Result<T> {
+fn guarded<T>(
+    path: &Path,
+    key: &str,
+    f: impl FnOnce() -> std::result::Result<T, hdf5_pure::Error>,
+) -> Result<T> {
     match catch_unwind(AssertUnwindSafe(f)) {
         Ok(Ok(v)) => Ok(v),
-        Ok(Err(e)) => Err(Error::invalid(path, key, format!("HDF5 read failed (corrupted or truncated file?): {e}"))),
-        Err(_) => Err(Error::invalid(path, key, "HDF5 reader failed on malformed data (corrupted or truncated file)")),
+        Ok(Err(e)) => Err(Error::invalid(
+            path,
+            key,
+            format!("HDF5 read failed (corrupted or truncated file?): {e}"),
+        )),
+        Err(_) => Err(Error::invalid(
+            path,
+            key,
+            "HDF5 reader failed on malformed data (corrupted or truncated file)",
+        )),
     }
 }
 
@@ -40,13 +52,24 @@ impl H5File {
             let n = f.read(&mut head).map_err(|e| Error::io(path, e))?;
             // h5py writes the signature at offset 0 (no user block).
             if n < 8 || &head != b"\x89HDF\r\n\x1a\n" {
-                return Err(Error::invalid(path, "superblock", "not an HDF5 file (no HDF5 signature at offset 0)"));
+                return Err(Error::invalid(
+                    path,
+                    "superblock",
+                    "not an HDF5 file (no HDF5 signature at offset 0)",
+                ));
             }
         }
         let file = guarded(path, "superblock", || hdf5_pure::File::open_streaming(path))?;
         let names = guarded(path, "/", || file.root().datasets())?;
-        let keys = names.into_iter().map(|k| k.trim_start_matches('/').to_string()).collect();
-        Ok(H5File { path: path.to_path_buf(), file, keys })
+        let keys = names
+            .into_iter()
+            .map(|k| k.trim_start_matches('/').to_string())
+            .collect();
+        Ok(H5File {
+            path: path.to_path_buf(),
+            file,
+            keys,
+        })
     }
 
     pub fn contains(&self, key: &str) -> bool {
@@ -63,7 +86,11 @@ impl H5File {
 
     fn dataset(&self, key: &str) -> Result<hdf5_pure::Dataset> {
         if !self.contains(key) {
-            return Err(Error::invalid(&self.path, key, "missing: no dataset with this key"));
+            return Err(Error::invalid(
+                &self.path,
+                key,
+                "missing: no dataset with this key",
+            ));
         }
         guarded(&self.path, key, || self.file.dataset(key))
     }
@@ -77,29 +104,47 @@ impl H5File {
         let ds = self.dataset(key)?;
         let shape = guarded(&self.path, key, || ds.shape())?;
         let [rows, cols] = shape[..] else {
-            return Err(Error::invalid(&self.path, key, format!("shape {shape:?}: expected a 2-D (rows, cols) dataset")));
+            return Err(Error::invalid(
+                &self.path,
+                key,
+                format!("shape {shape:?}: expected a 2-D (rows, cols) dataset"),
+            ));
         };
         let (rows, cols) = (rows as usize, cols as usize);
         let dtype = guarded(&self.path, key, || ds.dtype())?;
         let values = match dtype {
             DType::F32 => guarded(&self.path, key, || ds.read_f32())?,
-            DType::F64 => guarded(&self.path, key, || ds.read_f64())?.into_iter().map(|v| v as f32).collect(),
+            DType::F64 => guarded(&self.path, key, || ds.read_f64())?
+                .into_iter()
+                .map(|v| v as f32)
+                .collect(),
             other => {
-                return Err(Error::invalid(&self.path, key, format!("dtype {other}: expected float32 or float64")));
+                return Err(Error::invalid(
+                    &self.path,
+                    key,
+                    format!("dtype {other}: expected float32 or float64"),
+                ));
             }
         };
         if values.len() != rows * cols {
             return Err(Error::invalid(
                 &self.path,
                 key,
-                format!("read {} values for shape ({rows}, {cols}): truncated or corrupted data", values.len()),
+                format!(
+                    "read {} values for shape ({rows}, {cols}): truncated or corrupted data",
+                    values.len()
+                ),
             ));
         }
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
             return Err(Error::invalid(
                 &self.path,
                 key,
-                format!("non-finite value at row {}, column {}: corrupted data", i / cols.max(1), i % cols.max(1)),
+                format!(
+                    "non-finite value at row {}, column {}: corrupted data",
+                    i / cols.max(1),
+                    i % cols.max(1)
+                ),
             ));
         }
         Ok((values, rows, cols))

@@ -17,7 +17,11 @@ pub struct Lru<K, V> {
 impl<K: Eq + Hash + Clone, V: Clone> Lru<K, V> {
     /// A capacity of zero disables caching (every `get` misses).
     pub fn new(capacity: usize) -> Self {
-        Lru { capacity, tick: 0, map: HashMap::new() }
+        Lru {
+            capacity,
+            tick: 0,
+            map: HashMap::new(),
+        }
     }
 
     pub fn get(&mut self, key: &K) -> Option<V> {
@@ -35,7 +39,12 @@ impl<K: Eq + Hash + Clone, V: Clone> Lru<K, V> {
         }
         self.tick += 1;
         if !self.map.contains_key(&key) && self.map.len() >= self.capacity {
-            if let Some(oldest) = self.map.iter().min_by_key(|(_, (s, _))| *s).map(|(k, _)| k.clone()) {
+            if let Some(oldest) = self
+                .map
+                .iter()
+                .min_by_key(|(_, (s, _))| *s)
+                .map(|(k, _)| k.clone())
+            {
                 self.map.remove(&oldest);
             }
         }

@@ -42,7 +42,11 @@ impl ObjectFeatures {
     /// Checks that every field has one row per object.
     pub(crate) fn check_lengths(&self) -> std::result::Result<(), String> {
         let n = self.obj_ids.len();
-        let bad = |what: &str, got: usize, want: usize| Err(format!("{what} has {got} values, expected {want} for {n} objects"));
+        let bad = |what: &str, got: usize, want: usize| {
+            Err(format!(
+                "{what} has {got} values, expected {want} for {n} objects"
+            ))
+        };
         if self.feats.len() != n * FEAT_DIM {
             return bad("feats", self.feats.len(), n * FEAT_DIM);
         }
@@ -72,7 +76,9 @@ pub struct ObjectFeatureStore {
 }
 
 fn pairs<const K: usize>(flat: &[f32]) -> Vec<[f32; K]> {
-    flat.chunks_exact(K).map(|c| c.try_into().expect("chunk of K")).collect()
+    flat.chunks_exact(K)
+        .map(|c| c.try_into().expect("chunk of K"))
+        .collect()
 }
 
 impl ObjectFeatureStore {
@@ -85,7 +91,11 @@ impl ObjectFeatureStore {
     /// Keeps the first `max_objects` objects of each viewpoint (DUET: 20).
     pub fn open_with(path: impl AsRef<Path>, max_objects: usize, capacity: usize) -> Result<Self> {
         let h5 = H5File::open(path.as_ref())?;
-        Ok(ObjectFeatureStore { h5, max_objects, cache: Mutex::new(Lru::new(capacity)) })
+        Ok(ObjectFeatureStore {
+            h5,
+            max_objects,
+            cache: Mutex::new(Lru::new(capacity)),
+        })
     }
 
     pub fn path(&self) -> &Path {
@@ -115,11 +125,23 @@ impl ObjectFeatureStore {
     }
 
     pub fn get_key(&self, key: &str) -> Result<Arc<ObjectFeatures>> {
-        if let Some(hit) = self.cache.lock().unwrap_or_else(|p| p.into_inner()).get(&key.to_string()) {
+        if let Some(hit) = self
+            .cache
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(&key.to_string())
+        {
             return Ok(hit);
         }
-        let item = if self.h5.contains(key) { Arc::new(self.read(key)?) } else { Arc::new(ObjectFeatures::default()) };
-        self.cache.lock().unwrap_or_else(|p| p.into_inner()).insert(key.to_string(), item.clone());
+        let item = if self.h5.contains(key) {
+            Arc::new(self.read(key)?)
+        } else {
+            Arc::new(ObjectFeatures::default())
+        };
+        self.cache
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(key.to_string(), item.clone());
         Ok(item)
     }
 
@@ -130,23 +152,39 @@ impl ObjectFeatureStore {
             return Err(Error::invalid(
                 path,
                 key,
-                format!("shape ({rows}, {cols}): expected (n, {FEAT_DIM}) or (n, {})", FEAT_DIM + LOGIT_DIM),
+                format!(
+                    "shape ({rows}, {cols}): expected (n, {FEAT_DIM}) or (n, {})",
+                    FEAT_DIM + LOGIT_DIM
+                ),
             ));
         }
         let attrs = self.h5.attrs(key)?;
         let floats = |name: &str, per_row: usize, required: bool| -> Result<Vec<f32>> {
             let Some(v) = attrs.get(name) else {
                 if required {
-                    return Err(Error::invalid(path, format!("{key}/@{name}"), "missing attribute"));
+                    return Err(Error::invalid(
+                        path,
+                        format!("{key}/@{name}"),
+                        "missing attribute",
+                    ));
                 }
                 return Ok(Vec::new());
             };
-            let flat = attr_f32(v).ok_or_else(|| Error::invalid(path, format!("{key}/@{name}"), "expected a numeric attribute"))?;
+            let flat = attr_f32(v).ok_or_else(|| {
+                Error::invalid(
+                    path,
+                    format!("{key}/@{name}"),
+                    "expected a numeric attribute",
+                )
+            })?;
             if flat.len() != rows * per_row {
                 return Err(Error::invalid(
                     path,
                     format!("{key}/@{name}"),
-                    format!("{} values, expected ({rows}, {per_row}) for {rows} objects", flat.len()),
+                    format!(
+                        "{} values, expected ({rows}, {per_row}) for {rows} objects",
+                        flat.len()
+                    ),
                 ));
             }
             Ok(flat)
@@ -157,10 +195,19 @@ impl ObjectFeatureStore {
         let ids = attrs
             .get("obj_ids")
             .ok_or_else(|| Error::invalid(path, format!("{key}/@obj_ids"), "missing attribute"))?;
-        let obj_ids =
-            attr_ids(ids).ok_or_else(|| Error::invalid(path, format!("{key}/@obj_ids"), "expected integer or string ids"))?;
+        let obj_ids = attr_ids(ids).ok_or_else(|| {
+            Error::invalid(
+                path,
+                format!("{key}/@obj_ids"),
+                "expected integer or string ids",
+            )
+        })?;
         if obj_ids.len() != rows {
-            return Err(Error::invalid(path, format!("{key}/@obj_ids"), format!("{} ids for {rows} objects", obj_ids.len())));
+            return Err(Error::invalid(
+                path,
+                format!("{key}/@obj_ids"),
+                format!("{} ids for {rows} objects", obj_ids.len()),
+            ));
         }
         let n = rows.min(self.max_objects);
         let (feats, logits) = split_logits(&values[..n * cols], n, cols);
@@ -169,7 +216,11 @@ impl ObjectFeatureStore {
             logits,
             directions: pairs::<2>(&directions[..n * 2]),
             sizes: pairs::<2>(&sizes[..n * 2]),
-            bboxes: if bboxes.is_empty() { Vec::new() } else { pairs::<4>(&bboxes[..n * 4]) },
+            bboxes: if bboxes.is_empty() {
+                Vec::new()
+            } else {
+                pairs::<4>(&bboxes[..n * 4])
+            },
             obj_ids: obj_ids[..n].to_vec(),
         })
     }

@@ -25,7 +25,9 @@ impl ViewFeatures {
 
     /// The LOGIT_DIM logits of view `ix`, when present.
     pub fn view_logits(&self, ix: usize) -> Option<&[f32]> {
-        self.logits.as_ref().map(|l| &l[ix * LOGIT_DIM..(ix + 1) * LOGIT_DIM])
+        self.logits
+            .as_ref()
+            .map(|l| &l[ix * LOGIT_DIM..(ix + 1) * LOGIT_DIM])
     }
 }
 
@@ -50,7 +52,10 @@ impl ViewFeatureStore {
     /// `capacity` = how many viewpoints to keep decoded (0 = no cache).
     pub fn open_with_cache(path: impl AsRef<Path>, capacity: usize) -> Result<Self> {
         let h5 = H5File::open(path.as_ref())?;
-        Ok(ViewFeatureStore { h5, cache: Mutex::new(Lru::new(capacity)) })
+        Ok(ViewFeatureStore {
+            h5,
+            cache: Mutex::new(Lru::new(capacity)),
+        })
     }
 
     pub fn path(&self) -> &Path {
@@ -83,7 +88,12 @@ impl ViewFeatureStore {
     /// shape other than (36, 768) / (36, 1768), non-float dtype, or data the
     /// reader cannot decode (corrupted or truncated file).
     pub fn get_key(&self, key: &str) -> Result<Arc<ViewFeatures>> {
-        if let Some(hit) = self.cache.lock().unwrap_or_else(|p| p.into_inner()).get(&key.to_string()) {
+        if let Some(hit) = self
+            .cache
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(&key.to_string())
+        {
             return Ok(hit);
         }
         let (values, rows, cols) = self.h5.read_rows(key)?;
@@ -96,7 +106,10 @@ impl ViewFeatureStore {
         }
         let (feats, logits) = split_logits(&values, rows, cols);
         let item = Arc::new(ViewFeatures { feats, logits });
-        self.cache.lock().unwrap_or_else(|p| p.into_inner()).insert(key.to_string(), item.clone());
+        self.cache
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(key.to_string(), item.clone());
         Ok(item)
     }
 

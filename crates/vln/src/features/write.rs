@@ -15,7 +15,10 @@ use super::{width_ok, ObjectFeatures, FEAT_DIM, LOGIT_DIM, NUM_VIEWS};
 use crate::error::{Error, Result};
 
 fn filtered(b: &mut hdf5_pure::DatasetBuilder, chunk: &[u64]) {
-    b.with_chunks(chunk).with_shuffle().with_deflate(4).with_fletcher32();
+    b.with_chunks(chunk)
+        .with_shuffle()
+        .with_deflate(4)
+        .with_fletcher32();
 }
 
 fn finish(path: &Path, builder: FileBuilder) -> Result<()> {
@@ -27,7 +30,10 @@ fn finish(path: &Path, builder: FileBuilder) -> Result<()> {
 
 /// Writes `bytes` to `path` through a temporary file in the same directory.
 fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
     std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| {
@@ -50,13 +56,21 @@ fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
 /// assert_eq!(store.get("scan", "vp")?.view(3)[0], 0.5);
 /// # Ok::<(), vln::Error>(())
 /// ```
-pub fn write_view_features<K, R>(path: &Path, ncols: usize, items: impl IntoIterator<Item = (K, R)>) -> Result<usize>
+pub fn write_view_features<K, R>(
+    path: &Path,
+    ncols: usize,
+    items: impl IntoIterator<Item = (K, R)>,
+) -> Result<usize>
 where
     K: AsRef<str>,
     R: AsRef<[f32]>,
 {
     if !width_ok(ncols) {
-        return Err(Error::invalid(path, "ncols", format!("{ncols}: expected {FEAT_DIM} or {}", FEAT_DIM + LOGIT_DIM)));
+        return Err(Error::invalid(
+            path,
+            "ncols",
+            format!("{ncols}: expected {FEAT_DIM} or {}", FEAT_DIM + LOGIT_DIM),
+        ));
     }
     let mut builder = FileBuilder::new();
     let mut seen = std::collections::HashSet::new();
@@ -66,14 +80,19 @@ where
             return Err(Error::invalid(
                 path,
                 key,
-                format!("{} values, expected {NUM_VIEWS} x {ncols} = {}", rows.len(), NUM_VIEWS * ncols),
+                format!(
+                    "{} values, expected {NUM_VIEWS} x {ncols} = {}",
+                    rows.len(),
+                    NUM_VIEWS * ncols
+                ),
             ));
         }
         if !seen.insert(key.to_string()) {
             return Err(Error::invalid(path, key, "duplicate key"));
         }
         let b = builder.create_dataset(key);
-        b.with_f32_data(rows).with_shape(&[NUM_VIEWS as u64, ncols as u64]);
+        b.with_f32_data(rows)
+            .with_shape(&[NUM_VIEWS as u64, ncols as u64]);
         filtered(b, &[NUM_VIEWS as u64, ncols as u64]);
     }
     finish(path, builder)?;
@@ -89,7 +108,10 @@ where
 /// `hdf5-pure` writes attributes one-dimensional, so `directions` arrives in
 /// h5py as a flat (2n,) array (`.reshape(-1, 2)` restores DUET's (n, 2));
 /// `ObjectFeatureStore` reads either form.
-pub fn write_object_features<'a, K>(path: &Path, items: impl IntoIterator<Item = (K, &'a ObjectFeatures)>) -> Result<usize>
+pub fn write_object_features<'a, K>(
+    path: &Path,
+    items: impl IntoIterator<Item = (K, &'a ObjectFeatures)>,
+) -> Result<usize>
 where
     K: AsRef<str>,
 {
@@ -97,7 +119,8 @@ where
     let mut seen = std::collections::HashSet::new();
     for (key, obj) in items {
         let key = key.as_ref();
-        obj.check_lengths().map_err(|m| Error::invalid(path, key, m))?;
+        obj.check_lengths()
+            .map_err(|m| Error::invalid(path, key, m))?;
         if !seen.insert(key.to_string()) {
             return Err(Error::invalid(path, key, "duplicate key"));
         }
@@ -105,7 +128,11 @@ where
         if n == 0 {
             continue;
         }
-        let cols = if obj.logits.is_some() { FEAT_DIM + LOGIT_DIM } else { FEAT_DIM };
+        let cols = if obj.logits.is_some() {
+            FEAT_DIM + LOGIT_DIM
+        } else {
+            FEAT_DIM
+        };
         let rows: Vec<f32> = match &obj.logits {
             None => obj.feats.clone(),
             Some(l) => obj
@@ -122,7 +149,10 @@ where
         b.set_attr("directions", AttrValue::F32Array(flat(&obj.directions)));
         b.set_attr("sizes", AttrValue::F32Array(flat(&obj.sizes)));
         if !obj.bboxes.is_empty() {
-            b.set_attr("bboxes", AttrValue::F32Array(obj.bboxes.iter().flatten().copied().collect()));
+            b.set_attr(
+                "bboxes",
+                AttrValue::F32Array(obj.bboxes.iter().flatten().copied().collect()),
+            );
         }
         let ints: Option<Vec<i64>> = obj.obj_ids.iter().map(|s| s.parse().ok()).collect();
         b.set_attr(

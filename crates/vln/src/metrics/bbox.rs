@@ -56,9 +56,9 @@ impl Obj2Vps {
             let raw: HashMap<String, HashMap<String, RawObject>> =
                 serde_json::from_str(&text).map_err(|e| Error::json(path, e))?;
             for (key, objs) in raw {
-                let (scan, vp) = key
-                    .split_once('_')
-                    .ok_or_else(|| Error::invalid(path, &key, "expected a \"<scan>_<viewpoint>\" key"))?;
+                let (scan, vp) = key.split_once('_').ok_or_else(|| {
+                    Error::invalid(path, &key, "expected a \"<scan>_<viewpoint>\" key")
+                })?;
                 if wanted(scan) {
                     out.add(scan, vp, objs);
                 }
@@ -74,14 +74,19 @@ impl Obj2Vps {
     fn add(&mut self, scan: &str, vp: &str, objs: HashMap<String, RawObject>) {
         for (obj, o) in objs {
             if !o.visible_pos.is_empty() {
-                self.map.entry((scan.to_string(), obj)).or_default().push(vp.to_string());
+                self.map
+                    .entry((scan.to_string(), obj))
+                    .or_default()
+                    .push(vp.to_string());
             }
         }
     }
 
     /// Viewpoints (sorted) from which object `obj` of `scan` is visible.
     pub fn goals(&self, scan: &str, obj: &str) -> Option<&[String]> {
-        self.map.get(&(scan.to_string(), obj.to_string())).map(Vec::as_slice)
+        self.map
+            .get(&(scan.to_string(), obj.to_string()))
+            .map(Vec::as_slice)
     }
 
     pub fn len(&self) -> usize {

@@ -78,20 +78,41 @@ impl GroundTruth {
                 Task::Reverie => ("id", it.id.as_ref()),
             };
             let base = base.and_then(id_text).ok_or_else(|| {
-                Error::invalid(file, format!("item #{k} field {base_key}"), format!("expected a string or number id ({task:?} annotation file)"))
+                Error::invalid(
+                    file,
+                    format!("item #{k} field {base_key}"),
+                    format!("expected a string or number id ({task:?} annotation file)"),
+                )
             })?;
             if it.path.is_empty() {
-                return Err(Error::invalid(file, format!("{base} field path"), "expected at least one viewpoint"));
+                return Err(Error::invalid(
+                    file,
+                    format!("{base} field path"),
+                    "expected at least one viewpoint",
+                ));
             }
             // Test splits carry no target; scoring such an item is an error then.
             let obj_id = match task {
                 Task::Reverie => it.obj_id.as_ref().and_then(id_text),
                 Task::R2r => None,
             };
-            let n_instr = it.instructions.as_ref().or(it.instr_encodings.as_ref()).map(Vec::len).ok_or_else(|| {
-                Error::invalid(file, format!("{base} field instructions"), "expected a list of instructions")
-            })?;
-            let gt = GtItem { scan: it.scan.clone(), path: it.path.clone(), obj_id };
+            let n_instr = it
+                .instructions
+                .as_ref()
+                .or(it.instr_encodings.as_ref())
+                .map(Vec::len)
+                .ok_or_else(|| {
+                    Error::invalid(
+                        file,
+                        format!("{base} field instructions"),
+                        "expected a list of instructions",
+                    )
+                })?;
+            let gt = GtItem {
+                scan: it.scan.clone(),
+                path: it.path.clone(),
+                obj_id,
+            };
             for j in 0..n_instr {
                 let instr_id = format!("{base}_{j}");
                 if items.insert(instr_id.clone(), gt.clone()).is_some() {
@@ -99,6 +120,10 @@ impl GroundTruth {
                 }
             }
         }
-        Ok(GroundTruth { task, file: file.to_path_buf(), items })
+        Ok(GroundTruth {
+            task,
+            file: file.to_path_buf(),
+            items,
+        })
     }
 }

@@ -77,7 +77,10 @@ pub fn cls(g: &ScanGraph, p: &[usize], r: &[usize]) -> f64 {
     let pc = r
         .iter()
         .map(|&ri| {
-            let near = p.iter().map(|&pi| g.distance(ri, pi)).fold(f64::INFINITY, f64::min);
+            let near = p
+                .iter()
+                .map(|&pi| g.distance(ri, pi))
+                .fold(f64::INFINITY, f64::min);
             (-near / SUCCESS_RADIUS).exp()
         })
         .sum::<f64>()
@@ -99,7 +102,10 @@ fn spl_like(hit: f64, l_r: f64, tl: f64) -> f64 {
 pub fn r2r_item(g: &ScanGraph, p: &[usize], r: &[usize]) -> R2rScores {
     let goal = *r.last().expect("non-empty reference path");
     let ne = g.distance(*p.last().expect("non-empty trajectory"), goal);
-    let oe = p.iter().map(|&x| g.distance(x, goal)).fold(f64::INFINITY, f64::min);
+    let oe = p
+        .iter()
+        .map(|&x| g.distance(x, goal))
+        .fold(f64::INFINITY, f64::min);
     let sr = f64::from(ne < SUCCESS_RADIUS);
     let tl = path_length(g, p);
     let l_r = path_length(g, r);
@@ -120,14 +126,28 @@ pub fn r2r_item(g: &ScanGraph, p: &[usize], r: &[usize]) -> R2rScores {
 
 /// REVERIE metrics: success is ending on a goal viewpoint of the target
 /// object, grounding success is predicting its id.
-pub fn reverie_item(g: &ScanGraph, p: &[usize], r: &[usize], goals: &[usize], object_hit: bool) -> ReverieScores {
+pub fn reverie_item(
+    g: &ScanGraph,
+    p: &[usize],
+    r: &[usize],
+    goals: &[usize],
+    object_hit: bool,
+) -> ReverieScores {
     let last = *p.last().expect("non-empty trajectory");
     let sr = f64::from(goals.contains(&last));
     let osr = f64::from(p.iter().any(|x| goals.contains(x)));
     let tl = path_length(g, p);
     let l_r = path_length(g, r);
     let rgs = f64::from(object_hit);
-    ReverieScores { sr, osr, spl: spl_like(sr, l_r, tl), rgs, rgspl: spl_like(rgs, l_r, tl), tl, steps: (p.len() - 1) as f64 }
+    ReverieScores {
+        sr,
+        osr,
+        spl: spl_like(sr, l_r, tl),
+        rgs,
+        rgspl: spl_like(rgs, l_r, tl),
+        tl,
+        steps: (p.len() - 1) as f64,
+    }
 }
 
 /// R2R means: rates x100, distances in metres, steps per episode.

@@ -54,11 +54,25 @@ impl ScoreReport {
     pub fn means_json(&self) -> Value {
         match self.task {
             Task::R2r => {
-                let v: Vec<R2rScores> = self.items.iter().filter_map(|i| match i.scores { ItemScores::R2r(s) => Some(s), _ => None }).collect();
+                let v: Vec<R2rScores> = self
+                    .items
+                    .iter()
+                    .filter_map(|i| match i.scores {
+                        ItemScores::R2r(s) => Some(s),
+                        _ => None,
+                    })
+                    .collect();
                 serde_json::to_value(R2rMeans::of(&v)).unwrap()
             }
             Task::Reverie => {
-                let v: Vec<ReverieScores> = self.items.iter().filter_map(|i| match i.scores { ItemScores::Reverie(s) => Some(s), _ => None }).collect();
+                let v: Vec<ReverieScores> = self
+                    .items
+                    .iter()
+                    .filter_map(|i| match i.scores {
+                        ItemScores::Reverie(s) => Some(s),
+                        _ => None,
+                    })
+                    .collect();
                 serde_json::to_value(ReverieMeans::of(&v)).unwrap()
             }
         }
@@ -76,30 +90,64 @@ impl ScoreReport {
 }
 
 /// Scores `preds` against `gt`; `obj2vps` is required for REVERIE.
-pub fn score_predictions(gt: &GroundTruth, conn: &Connectivity, obj2vps: Option<&Obj2Vps>, preds: &[Prediction]) -> Result<ScoreReport> {
+pub fn score_predictions(
+    gt: &GroundTruth,
+    conn: &Connectivity,
+    obj2vps: Option<&Obj2Vps>,
+    preds: &[Prediction],
+) -> Result<ScoreReport> {
     if gt.task == Task::Reverie && obj2vps.is_none() {
-        return Err(Error::invalid(&gt.file, "bboxes", "REVERIE scoring needs BBox annotations (goal viewpoints of each object)"));
+        return Err(Error::invalid(
+            &gt.file,
+            "bboxes",
+            "REVERIE scoring needs BBox annotations (goal viewpoints of each object)",
+        ));
     }
     // Load each needed scan once, in parallel; a missing scan fails its items only.
-    let mut scans: Vec<&str> = preds.iter().filter_map(|p| gt.items.get(&p.instr_id)).map(|g| g.scan.as_str()).collect();
+    let mut scans: Vec<&str> = preds
+        .iter()
+        .filter_map(|p| gt.items.get(&p.instr_id))
+        .map(|g| g.scan.as_str())
+        .collect();
     scans.sort();
     scans.dedup();
-    let graphs: HashMap<&str, std::result::Result<Arc<ScanGraph>, String>> =
-        scans.par_iter().map(|&s| (s, conn.scan(s).map_err(|e| e.to_string()))).collect();
+    let graphs: HashMap<&str, std::result::Result<Arc<ScanGraph>, String>> = scans
+        .par_iter()
+        .map(|&s| (s, conn.scan(s).map_err(|e| e.to_string())))
+        .collect();
 
     let mut seen = HashSet::with_capacity(preds.len());
     let mut items = Vec::with_capacity(preds.len());
     let mut errors = Vec::new();
     for p in preds {
         let first = seen.insert(p.instr_id.as_str());
-        let res = if first { score_one(gt, &graphs, obj2vps, p) } else { Err("duplicate prediction for this instr_id".to_string()) };
+        let res = if first {
+            score_one(gt, &graphs, obj2vps, p)
+        } else {
+            Err("duplicate prediction for this instr_id".to_string())
+        };
         match res {
-            Ok(scores) => items.push(ScoredItem { instr_id: p.instr_id.clone(), scores }),
-            Err(msg) => errors.push(ItemError { instr_id: p.instr_id.clone(), msg }),
+            Ok(scores) => items.push(ScoredItem {
+                instr_id: p.instr_id.clone(),
+                scores,
+            }),
+            Err(msg) => errors.push(ItemError {
+                instr_id: p.instr_id.clone(),
+                msg,
+            }),
         }
     }
-    let unpredicted = gt.items.keys().filter(|k| !seen.contains(k.as_str())).count();
-    Ok(ScoreReport { task: gt.task, items, errors, unpredicted })
+    let unpredicted = gt
+        .items
+        .keys()
+        .filter(|k| !seen.contains(k.as_str()))
+        .count();
+    Ok(ScoreReport {
+        task: gt.task,
+        items,
+        errors,
+        unpredicted,
+    })
 }
 
 fn score_one(
@@ -108,7 +156,10 @@ fn score_one(
     obj2vps: Option<&Obj2Vps>,
     p: &Prediction,
 ) -> std::result::Result<ItemScores, String> {
-    let item = gt.items.get(&p.instr_id).ok_or_else(|| format!("unknown instr_id (not in {})", gt.file.display()))?;
+    let item = gt
+        .items
+        .get(&p.instr_id)
+        .ok_or_else(|| format!("unknown instr_id (not in {})", gt.file.display()))?;
     let g = match graphs.get(item.scan.as_str()) {
         Some(Ok(g)) => g,
         Some(Err(e)) => return Err(format!("scan {}: {e}", item.scan)),
@@ -120,20 +171,33 @@ fn score_one(
     }
     let mut traj = Vec::with_capacity(vps.len());
     for (k, vp) in vps.iter().enumerate() {
-        let ix = g.index_of(vp).ok_or_else(|| format!("unknown viewpoint {vp} (move {k}) in scan {}", item.scan))?;
+        let ix = g
+            .index_of(vp)
+            .ok_or_else(|| format!("unknown viewpoint {vp} (move {k}) in scan {}", item.scan))?;
         if let Some(&prev) = traj.last() {
             if !g.is_edge(prev, ix) {
-                return Err(format!("moves from {} to {vp}, which are not connected in scan {}", g.id(prev), item.scan));
+                return Err(format!(
+                    "moves from {} to {vp}, which are not connected in scan {}",
+                    g.id(prev),
+                    item.scan
+                ));
             }
         }
         traj.push(ix);
     }
     if vps[0] != item.path[0] {
-        return Err(format!("trajectory starts at {} but the episode starts at {}", vps[0], item.path[0]));
+        return Err(format!(
+            "trajectory starts at {} but the episode starts at {}",
+            vps[0], item.path[0]
+        ));
     }
     let mut reference = Vec::with_capacity(item.path.len());
     for vp in &item.path {
-        reference.push(g.index_of(vp).ok_or_else(|| format!("ground-truth viewpoint {vp} is not in scan {}", item.scan))?);
+        reference.push(
+            g.index_of(vp).ok_or_else(|| {
+                format!("ground-truth viewpoint {vp} is not in scan {}", item.scan)
+            })?,
+        );
     }
     Ok(match gt.task {
         Task::R2r => {
@@ -143,8 +207,19 @@ fn score_one(
             ItemScores::R2r(r2r_item(g, &traj, &reference))
         }
         Task::Reverie => {
-            let obj = item.obj_id.as_deref().ok_or("ground truth has no target objId (a test split?)")?;
-            let goals = obj2vps.expect("checked above").goals(&item.scan, obj).ok_or_else(|| format!("object {obj} of scan {} has no goal viewpoints in the BBox annotations", item.scan))?;
+            let obj = item
+                .obj_id
+                .as_deref()
+                .ok_or("ground truth has no target objId (a test split?)")?;
+            let goals = obj2vps
+                .expect("checked above")
+                .goals(&item.scan, obj)
+                .ok_or_else(|| {
+                    format!(
+                        "object {obj} of scan {} has no goal viewpoints in the BBox annotations",
+                        item.scan
+                    )
+                })?;
             let goals: Vec<usize> = goals.iter().filter_map(|v| g.index_of(v)).collect();
             let hit = p.pred_obj_id.as_deref() == Some(obj);
             ItemScores::Reverie(reverie_item(g, &traj, &reference, &goals, hit))

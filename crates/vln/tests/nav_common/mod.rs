@@ -14,16 +14,28 @@ pub fn fixtures() -> PathBuf {
 /// runs cargo), since tests run inside the crate directory.
 pub fn real_data() -> Option<PathBuf> {
     let p = PathBuf::from(std::env::var_os("COSMO_DATA")?);
-    Some(if p.is_relative() { PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").join(p) } else { p })
+    Some(if p.is_relative() {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../..")
+            .join(p)
+    } else {
+        p
+    })
 }
 
 /// Independent oracle: Floyd-Warshall on the raw JSON (included viewpoints only).
 pub fn floyd(file: &std::path::Path) -> (Vec<String>, Vec<Vec<f64>>, Vec<Vec<bool>>) {
     let raw: Vec<Value> = serde_json::from_str(&std::fs::read_to_string(file).unwrap()).unwrap();
-    let keep: Vec<usize> = (0..raw.len()).filter(|&i| raw[i]["included"].as_bool().unwrap()).collect();
+    let keep: Vec<usize> = (0..raw.len())
+        .filter(|&i| raw[i]["included"].as_bool().unwrap())
+        .collect();
     let pos = |i: usize| {
         let p = raw[i]["pose"].as_array().unwrap();
-        [p[3].as_f64().unwrap(), p[7].as_f64().unwrap(), p[11].as_f64().unwrap()]
+        [
+            p[3].as_f64().unwrap(),
+            p[7].as_f64().unwrap(),
+            p[11].as_f64().unwrap(),
+        ]
     };
     let n = keep.len();
     let mut d = vec![vec![f64::INFINITY; n]; n];
@@ -33,7 +45,8 @@ pub fn floyd(file: &std::path::Path) -> (Vec<String>, Vec<Vec<f64>>, Vec<Vec<boo
         for (b, &j) in keep.iter().enumerate() {
             if a != b && raw[i]["unobstructed"][j].as_bool().unwrap() {
                 let (p, q) = (pos(i), pos(j));
-                d[a][b] = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+                d[a][b] =
+                    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
                 adj[a][b] = true;
             }
         }
@@ -47,10 +60,12 @@ pub fn floyd(file: &std::path::Path) -> (Vec<String>, Vec<Vec<f64>>, Vec<Vec<boo
             }
         }
     }
-    let ids = keep.iter().map(|&i| raw[i]["image_id"].as_str().unwrap().to_string()).collect();
+    let ids = keep
+        .iter()
+        .map(|&i| raw[i]["image_id"].as_str().unwrap().to_string())
+        .collect();
     (ids, d, adj)
 }
-
 
 /// Independent rule in degrees: visible iff |wrapped heading offset| <= 40,
 /// offset = hypot(heading offset, elevation offset), smallest wins, first on ties.
@@ -94,7 +109,14 @@ pub fn check_candidate(g: &vln::graph::ScanGraph, i: usize, c: &vln::geometry::C
         }
         let e = dz.atan2((dx * dx + dy * dy).sqrt()).to_degrees() - ve;
         let off2 = (dh * dh + e * e).sqrt();
-        assert!((off - off2).abs() < 1e-6, "{} {} -> {}: view {} vs brute {ix}", g.scan(), g.id(i), g.id(c.viewpoint), c.view_index);
+        assert!(
+            (off - off2).abs() < 1e-6,
+            "{} {} -> {}: view {} vs brute {ix}",
+            g.scan(),
+            g.id(i),
+            g.id(c.viewpoint),
+            c.view_index
+        );
     }
     let dist = (dx * dx + dy * dy + dz * dz).sqrt();
     assert!((c.distance - dist).abs() < 1e-12);
