@@ -369,7 +369,7 @@ fn loaded_bert_matches_naive_reference() {
     let idt =
         Tensor::<1, Int>::from_data(TensorData::new(ids.clone(), [14]), &device).reshape([2, 7]);
     let mt = Tensor::<1, Bool>::from_data(TensorData::new(mask, [14]), &device).reshape([2, 7]);
-    let out: Vec<f32> = enc.forward(idt, &mt).into_data().to_vec().unwrap();
+    let out: Vec<f32> = enc.forward(idt, &mt).into_data().try_to_vec::<f32>().unwrap();
     let mut max_err = 0f32;
     for r in 0..2 {
         let want = reference(&tensors, &ids[r * 7..r * 7 + valid[r]], valid[r]);
@@ -397,7 +397,7 @@ fn random_init_differs_from_loaded_weights() {
             .weight
             .val()
             .into_data()
-            .to_vec()
+            .try_to_vec::<f32>()
             .unwrap()
     };
     assert_eq!(
@@ -412,7 +412,7 @@ fn random_init_differs_from_loaded_weights() {
         .weight
         .val()
         .into_data()
-        .to_vec()
+        .try_to_vec::<f32>()
         .unwrap();
     let src = &tensors["bert.encoder.layer.0.attention.self.query.weight"].1;
     assert_eq!(q[1], src[D]); // burn [0][1] = torch [1][0]

@@ -47,7 +47,7 @@ fn presets_parse_and_ablations_run() {
         let mut st = model.begin_episode(&text, &device).unwrap();
         for (p, m) in &steps {
             let out = model.step(&mut st, p, m).unwrap();
-            let v: Vec<f32> = out.fused.into_data().to_vec().unwrap();
+            let v: Vec<f32> = out.fused.into_data().try_to_vec::<f32>().unwrap();
             assert!(
                 v.iter().all(|x| x.is_finite()),
                 "{}: non-finite scores",

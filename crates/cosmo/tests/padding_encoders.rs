@@ -21,7 +21,7 @@ fn dev() -> Device {
 }
 
 fn vals<const N: usize>(t: Tensor<N>) -> Vec<f32> {
-    t.into_data().to_vec().unwrap()
+    t.into_data().try_to_vec::<f32>().unwrap()
 }
 
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {
