@@ -10,9 +10,13 @@ mod baseline;
 mod data;
 mod viz;
 
+mod bench;
 mod info;
 mod curves;
 mod demo;
+mod eval;
+mod pretrain;
+mod train;
 
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
@@ -44,6 +48,14 @@ enum Command {
     Data(data::Args),
     /// The main job: synthetic world, pretraining, DAgger fine-tuning, COSMO vs DUET vs baselines on unseen houses.
     Demo(demo::Args),
+    /// Pretraining + DAgger fine-tuning from a run preset (TOML), with --resume.
+    Train(train::Args),
+    /// The pretraining phase alone (MLM, SAP).
+    Pretrain(pretrain::Args),
+    /// Greedy evaluation of a checkpoint; --submit writes official-format predictions.
+    Eval(eval::Args),
+    /// Medians of text encoding, navigation and training steps (`--json`, `--export` for bench/torch).
+    Bench(bench::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -58,5 +70,9 @@ fn main() -> anyhow::Result<()> {
         Command::Baseline(a) => baseline::run(a),
         Command::Data(a) => data::run(a),
         Command::Demo(a) => demo::run(a),
+        Command::Train(a) => train::run(a),
+        Command::Pretrain(a) => pretrain::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Bench(a) => bench::run(a),
     }
 }

@@ -4,7 +4,7 @@
 
 const LOG2E: f32 = std::f32::consts::LOG2_E;
 // ln 2 split in two so that x - n ln2 is exact for the n that occur.
-const LN2_HI: f32 = 0.693_359_375;
+const LN2_HI: f32 = 0.693_359_4;
 const LN2_LO: f32 = -2.121_944_4e-4;
 // 1.5 * 2^23: adding it rounds to the nearest integer, kept in the low mantissa bits.
 const ROUND: f32 = 12_582_912.0;
@@ -33,7 +33,7 @@ pub fn exp<const FMA: bool>(x: f32) -> f32 {
     p = fma::<FMA>(p, f, 8.333_452e-3);
     p = fma::<FMA>(p, f, 4.166_579_6e-2);
     p = fma::<FMA>(p, f, 1.666_666_5e-1);
-    p = fma::<FMA>(p, f, 5.000_000_1e-1);
+    p = fma::<FMA>(p, f, 0.5);
     let e = fma::<FMA>(p, f * f, f + 1.0);
     let scale = f32::from_bits(((k + 127) as u32) << 23);
     e * scale

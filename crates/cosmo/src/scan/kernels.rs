@@ -7,6 +7,9 @@
 //! The backward pass recomputes a block's states (cheaper than storing
 //! [batch, T, E, N] in the forward pass), then runs the reverse recurrence.
 
+// Lane loops index several arrays at once; iterator chains would hide that.
+#![allow(clippy::needless_range_loop)]
+
 use super::exp::{exp, fma};
 use rayon::prelude::*;
 
@@ -170,6 +173,15 @@ fn flush(x: f32) -> f32 {
     }
 }
 
+/// acc + s x
+#[inline(always)]
+fn add_scaled<const F: bool>(mut acc: Lanes, x: &Lanes, s: f32) -> Lanes {
+    for j in 0..W {
+        acc[j] = fma::<F>(s, x[j], acc[j]);
+    }
+    acc
+}
+
 #[inline(always)]
 fn mul(x: &Lanes, y: &Lanes) -> Lanes {
     let mut o = ZERO;
@@ -212,9 +224,7 @@ fn forward_block<const F: bool>(
                 let mut acc = mul(&dv, &uu);
                 for k in 0..n {
                     advance::<F>(&mut h[k], &al[k], &dl, &du, brow[k]);
-                    for j in 0..W {
-                        acc[j] = fma::<F>(crow[k], h[k][j], acc[j]);
-                    }
+                    acc = add_scaled::<F>(acc, &h[k], crow[k]);
                 }
                 unsafe { y.write_lanes((bi * inp.steps + t) * e_all + e0, acc, w) };
             }
@@ -307,6 +317,45 @@ struct BwdOut {
     gc_part: Out, // [batch, chunks, T, N]
 }
 
+/// dL/dy_t's share of row k: dL/dc_t[k] (lane partial sums) and dL/dh_t.
+/// Lanes go through parameters so LLVM knows they do not alias.
+#[inline(always)]
+fn output_step<const F: bool>(gc: &mut Lanes, gh: &mut Lanes, g: &Lanes, ht: &Lanes, ck: f32) {
+    for j in 0..W {
+        gc[j] = fma::<F>(g[j], ht[j], gc[j]);
+        gh[j] = fma::<F>(g[j], ck, gh[j]);
+    }
+}
+
+/// One reverse step of state row k, given gh = dL/dh_t[k]: accumulates
+/// dL/da, dL/db (lane partials), the decay's dL/ddelta and sum_k gh b_k,
+/// and moves gh to dL/dh_{t-1}[k].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn reverse_step<const F: bool>(
+    gh: &mut Lanes,
+    ga: &mut Lanes,
+    gb: &mut Lanes,
+    mut gdl: Lanes,
+    mut sb: Lanes,
+    hp: &Lanes,
+    e: &Lanes,
+    a: &Lanes,
+    dl: &Lanes,
+    du: &Lanes,
+    bk: f32,
+) -> (Lanes, Lanes) {
+    for j in 0..W {
+        let gde = gh[j] * hp[j] * e[j]; // dL/d(delta a)
+        gdl[j] = fma::<F>(gde, a[j], gdl[j]);
+        ga[j] = fma::<F>(gde, dl[j], ga[j]);
+        gb[j] = fma::<F>(gh[j], du[j], gb[j]);
+        sb[j] = fma::<F>(gh[j], bk, sb[j]);
+        gh[j] = flush(gh[j] * e[j]);
+    }
+    (gdl, sb)
+}
+
 #[inline(always)]
 fn backward_block<const F: bool>(
     inp: &ScanInputs,
@@ -364,31 +413,31 @@ fn backward_block<const F: bool>(
         let mut gdl = ZERO; // dL/ddelta through the decay
         let mut sb = ZERO; // sum_k dL/dh_k * b_k: shared by dL/ddelta and dL/du
         let mut gul = ZERO;
-        if let Upstream::Output { gy, c, .. } = up {
-            // y_t = c_t . h_t + d u_t feeds dL/dh_t, dL/dc_t, dL/dd and dL/du.
-            let g = gy.lanes(bi, t, e0, w);
-            let crow = &c.data[c.row(bi, t)..][..n];
-            let gc = &mut s.gc[t * n..][..n];
-            gul = mul(&g, &dv);
-            for j in 0..W {
-                gd_acc[j] = fma::<F>(g[j], uu[j], gd_acc[j]);
-            }
-            for k in 0..n {
+        match up {
+            Upstream::Output { gy, c, .. } => {
+                // y_t = c_t . h_t + d u_t feeds dL/dh_t, dL/dc_t, dL/dd and dL/du.
+                let g = gy.lanes(bi, t, e0, w);
+                let crow = &c.data[c.row(bi, t)..][..n];
+                let gc = &mut s.gc[t * n..][..n];
+                gul = mul(&g, &dv);
                 for j in 0..W {
-                    gc[k][j] = fma::<F>(g[j], ht[k][j], gc[k][j]);
-                    gh[k][j] = fma::<F>(g[j], crow[k], gh[k][j]);
+                    gd_acc[j] = fma::<F>(g[j], uu[j], gd_acc[j]);
+                }
+                for k in 0..n {
+                    output_step::<F>(&mut gc[k], &mut gh[k], &g, &ht[k], crow[k]);
+                    (gdl, sb) = reverse_step::<F>(
+                        &mut gh[k], &mut ga[k], &mut gb[k], gdl, sb, &hp[k], &decay[k], &al[k],
+                        &dl, &du, brow[k],
+                    );
                 }
             }
-        }
-        for k in 0..n {
-            let (ghk, hpk, ek, ak, bk) = (&mut gh[k], &hp[k], &decay[k], &al[k], brow[k]);
-            for j in 0..W {
-                let gde = ghk[j] * hpk[j] * ek[j]; // dL/d(delta a)
-                gdl[j] = fma::<F>(gde, ak[j], gdl[j]);
-                ga[k][j] = fma::<F>(gde, dl[j], ga[k][j]);
-                gb[k][j] = fma::<F>(ghk[j], du[j], gb[k][j]);
-                sb[j] = fma::<F>(ghk[j], bk, sb[j]);
-                ghk[j] = flush(ghk[j] * ek[j]);
+            Upstream::FinalState { .. } => {
+                for k in 0..n {
+                    (gdl, sb) = reverse_step::<F>(
+                        &mut gh[k], &mut ga[k], &mut gb[k], gdl, sb, &hp[k], &decay[k], &al[k],
+                        &dl, &du, brow[k],
+                    );
+                }
             }
         }
         for j in 0..W {
@@ -500,5 +549,55 @@ pub fn backward(inp: &ScanInputs, up: Upstream) -> ScanGrads {
         } else {
             Vec::new()
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The portable path (no FMA, baseline ISA) agrees with the dispatched one.
+    #[test]
+    fn portable_path_matches_dispatched() {
+        let (bs, t, e, n) = (2, 6, 21, 3);
+        let val = |i: usize| ((i * 7919 % 101) as f32 / 50.0) - 1.0;
+        let u: Vec<f32> = (0..bs * t * e).map(val).collect();
+        let delta: Vec<f32> = (0..bs * t * e).map(|i| val(i + 3).abs() + 0.1).collect();
+        let a: Vec<f32> = (0..e * n).map(|i| -val(i + 5).abs() - 0.2).collect();
+        let b: Vec<f32> = (0..bs * t * n).map(|i| val(i + 11)).collect();
+        let c: Vec<f32> = (0..bs * t * n).map(|i| val(i + 13)).collect();
+        let d: Vec<f32> = (0..e).map(|i| val(i + 17)).collect();
+        let inp = ScanInputs {
+            batch: bs,
+            steps: t,
+            channels: e,
+            state: n,
+            u: Seq::contiguous(&u, t, e),
+            delta: Seq::contiguous(&delta, t, e),
+            a: &a,
+            b: Seq::contiguous(&b, t, n),
+        };
+        let cs = Seq::contiguous(&c, t, n);
+        let want = forward(&inp, cs, &d);
+        let mut got = vec![0f32; want.len()];
+        let (mut h, mut al) = (vec![ZERO; n], vec![ZERO; n]);
+        for bi in 0..bs {
+            for blk in 0..blocks(e) {
+                forward_block::<false>(
+                    &inp,
+                    Some((cs, &d)),
+                    bi,
+                    blk,
+                    &mut h,
+                    &mut al,
+                    Out(got.as_mut_ptr()),
+                );
+            }
+        }
+        let worst = got
+            .iter()
+            .zip(&want)
+            .fold(0f32, |m, (g, w)| m.max((g - w).abs()));
+        assert!(worst < 1e-5, "portable forward differs by {worst}");
     }
 }

@@ -16,7 +16,11 @@
 //!
 //! f32 tensors run the fused CPU kernels ([`ScanBackend`], implemented for
 //! Flex and Autodiff<Flex> with a hand-written backward); other dtypes fall
-//! back to [`naive`], the tensor-op oracle.
+//! back to [`naive`], the tensor-op oracle. burn 0.22's `Tensor<D>` carries
+//! its backend at run time, so these functions take plain `Tensor<D>`; the
+//! backend bound lives on [`ScanBackend`] (routed by `Dispatch`).
+//! The kernels flush values below 1e-30 to zero (decayed states would
+//! otherwise hit slow denormals); results differ from exact by < 1e-30.
 
 mod backend;
 mod exp;

@@ -127,7 +127,7 @@ fn param_count<M: Module>(m: &M) -> usize {
 }
 
 fn run_agent(name: &str, cfg: &RunConfig, data: &super::data::NavData, world_dir: &Path, quiet: bool) -> Result<AgentRun, CosmoError> {
-    let outcome = train(cfg, data, &RunOptions { resume: false, quiet, no_checkpoints: false })?;
+    let outcome = train(cfg, data, &RunOptions { resume: false, quiet, no_checkpoints: false, stop_after: None })?;
     let valid = outcome.model.valid();
     let r = evaluate(&valid, data, "val_unseen", 32, 0, cfg.finetune.max_actions, &Device::default())?;
     // Score the official-format predictions with the file-level evaluator.

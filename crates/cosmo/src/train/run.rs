@@ -51,6 +51,8 @@ pub struct RunOptions {
     pub quiet: bool,
     /// Skip writing checkpoints (quick demo runs).
     pub no_checkpoints: bool,
+    /// Stop fine-tuning after this many steps, as if killed (see [`PhaseSpec::stop_after`]).
+    pub stop_after: Option<u64>,
 }
 
 pub struct RunOutcome {
@@ -86,6 +88,7 @@ pub fn pretrain(cfg: &RunConfig, data: &NavData, opts: &RunOptions, log: &mut Js
         checkpoint: (!opts.no_checkpoints).then(|| cfg.run.out_dir.join("pretrain_last")),
         model_config: &cfg.model,
         quiet: opts.quiet,
+        stop_after: None,
     };
     let vocab = cfg.model.vocab;
     let max_actions = cfg.finetune.max_actions;
@@ -144,6 +147,7 @@ pub fn finetune(cfg: &RunConfig, data: &NavData, init: Option<NavModel>, opts: &
         checkpoint: (!opts.no_checkpoints).then(|| cfg.run.out_dir.join("last")),
         model_config: &cfg.model,
         quiet: opts.quiet,
+        stop_after: opts.stop_after,
     };
     let mut last_evals: Vec<EvalResult> = Vec::new();
     let (model, _, summary) = run_phase(
@@ -232,4 +236,24 @@ fn resume_log(path: &Path, out: &Path) -> Result<JsonlLog, CosmoError> {
     };
     JsonlLog::open(path, Some(("pretrain", step_of("pretrain_last"))))?;
     JsonlLog::open(path, Some(("finetune", step_of("last"))))
+}
+
+/// Pretraining alone (`cosmo pretrain`): writes `pretrain_last.*` and the log.
+pub fn pretrain_run(cfg: &RunConfig, data: &NavData, opts: &RunOptions) -> Result<(NavModel, PhaseSummary, PathBuf), CosmoError> {
+    let out = &cfg.run.out_dir;
+    atomic_write(&out.join("config.toml"), cfg.to_toml().as_bytes())?;
+    let log_path = out.join("log.jsonl");
+    let mut log = if opts.resume { resume_log(&log_path, out)? } else {
+        atomic_write(&log_path, b"")?;
+        JsonlLog::open(&log_path, None)?
+    };
+    let (m, s) = pretrain(cfg, data, opts, &mut log)?;
+    Ok((m, s, log_path))
+}
+
+/// Loads a fine-tuned checkpoint and evaluates it greedily on `split`.
+pub fn eval_checkpoint(cfg: &RunConfig, data: &NavData, checkpoint: &Path, split: &str) -> Result<EvalResult, CosmoError> {
+    let device = Device::default();
+    let model = super::checkpoint::load_nav(checkpoint, Some(&cfg.model), &device)?;
+    evaluate(&model, data, split, 32, 0, cfg.finetune.max_actions, &device)
 }

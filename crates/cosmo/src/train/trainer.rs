@@ -35,6 +35,9 @@ pub struct PhaseSpec<'a> {
     pub checkpoint: Option<PathBuf>,
     pub model_config: &'a NavModelConfig,
     pub quiet: bool,
+    /// Stop once this many steps are done, as if killed right after the
+    /// checkpoint (tests of exact resume; time-boxed runs).
+    pub stop_after: Option<u64>,
 }
 
 /// What a step's closure reports besides its loss.
@@ -151,9 +154,15 @@ where
                 save_state(base, &model, spec.model_config, Some(&optim), &state)?;
             }
         }
+        if spec.stop_after == Some(step + 1) {
+            if let Some(base) = &spec.checkpoint {
+                save_state(base, &model, spec.model_config, Some(&optim), &state)?;
+            }
+            break;
+        }
     }
     progress.finish();
-    let summary = PhaseSummary { steps: spec.steps - start, seconds: started.elapsed().as_secs_f64(), samples, losses, resumed_from };
+    let summary = PhaseSummary { steps: state.step - start, seconds: started.elapsed().as_secs_f64(), samples, losses, resumed_from };
     Ok((model, state, summary))
 }
 

@@ -1,0 +1,42 @@
+//! `cosmo train --config FILE [--resume]`: pretraining (if configured) and
+//! DAgger fine-tuning with validation, checkpoints, log and curves.
+
+use std::path::PathBuf;
+
+use cosmo::train::run::{prepare, train, RunOptions};
+use cosmo::train::runconfig::RunConfig;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Run preset (TOML), e.g. configs/run_demo_cosmo.toml.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Continue from the run folder's last checkpoints, exactly.
+    #[arg(long)]
+    pub resume: bool,
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let cfg = RunConfig::from_toml_file(&a.config)?;
+    let (cfg, data) = prepare(&cfg)?;
+    let out = train(&cfg, &data, &RunOptions { resume: a.resume, quiet: a.quiet, no_checkpoints: false, stop_after: None })?;
+    let pictures = crate::curves::draw_run_curves(&out.log_path, &cfg.run.name)?;
+    if let Some(p) = &out.pretrain {
+        println!("pretrain: {} steps in {:.0} s, {:.1} samples/s", p.steps, p.seconds, p.samples_per_s());
+    }
+    let f = &out.finetune;
+    println!("finetune: {} steps in {:.0} s, {:.1} episodes/s", f.steps, f.seconds, f.samples_per_s());
+    for r in &out.evals {
+        println!(
+            "{}: SR {:.1} SPL {:.1} OSR {:.1} NE {:.2} ({} episodes, {:.1} episodes/s)",
+            r.split, r.means.sr, r.means.spl, r.means.osr, r.means.ne, r.episodes, r.episodes_per_s()
+        );
+    }
+    println!("checkpoints: {}/last.*, {}/best.*", cfg.run.out_dir.display(), cfg.run.out_dir.display());
+    for p in pictures {
+        println!("picture: {}", p.display());
+    }
+    Ok(())
+}
