@@ -116,9 +116,12 @@ def main():
     out = a.dir or tempfile.mkdtemp(prefix="cosmo_bench_")
     env = dict(os.environ, RAYON_NUM_THREADS=str(a.threads))
     print(f"rust: {a.cosmo} bench --export {out} (RAYON_NUM_THREADS={a.threads})", flush=True)
-    rust = json.loads(subprocess.run(
+    proc = subprocess.run(
         [a.cosmo, "bench", "--json", "--export", out, "--reps", str(a.reps), "--train-reps", str(a.train_reps)],
-        env=env, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1])
+        env=env, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(f"cosmo bench failed:\n{proc.stderr}")
+    rust = json.loads(proc.stdout.strip().splitlines()[-1])
 
     torch.set_num_threads(a.threads)
     with open(os.path.join(out, "inputs.json")) as f:

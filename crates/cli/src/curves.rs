@@ -11,13 +11,27 @@ pub fn draw_run_curves(log: &Path, title: &str) -> anyhow::Result<Vec<PathBuf>> 
     let dir = log.parent().unwrap_or(Path::new("."));
     let mut out = Vec::new();
     if !c.losses.is_empty() {
-        let series: Vec<Series> = c.losses.iter().map(|(n, p)| Series { name: n.clone(), points: smooth(p, 5) }).collect();
+        let series: Vec<Series> = c
+            .losses
+            .iter()
+            .map(|(n, p)| Series {
+                name: n.clone(),
+                points: smooth(p, 5),
+            })
+            .collect();
         let path = dir.join("loss.png");
         save_chart(&path, &format!("{title}: training loss"), "step", "loss (5-point mean)", &series)?;
         out.push(path);
     }
     if !c.validation.is_empty() {
-        let series: Vec<Series> = c.validation.iter().map(|(n, p)| Series { name: n.clone(), points: p.clone() }).collect();
+        let series: Vec<Series> = c
+            .validation
+            .iter()
+            .map(|(n, p)| Series {
+                name: n.clone(),
+                points: p.clone(),
+            })
+            .collect();
         let path = dir.join("validation.png");
         save_chart(&path, &format!("{title}: validation"), "fine-tuning step", "x100", &series)?;
         out.push(path);

@@ -22,7 +22,11 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let rep = run_demo(&DemoOptions { out_dir: a.out.clone(), quick: a.quick, quiet: a.quiet })?;
+    let rep = run_demo(&DemoOptions {
+        out_dir: a.out.clone(),
+        quick: a.quick,
+        quiet: a.quiet,
+    })?;
     let mut pictures = Vec::new();
     for agent in [&rep.cosmo, &rep.duet] {
         pictures.extend(draw_run_curves(&agent.outcome.log_path, &agent.row.name)?);
@@ -31,10 +35,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     for (name, agent) in [("COSMO", &rep.cosmo), ("DUET", &rep.duet)] {
         println!(
             "{name}: {} parameters; fine-tuning {:.1} episodes/s ({:.0} s), evaluation {:.1} episodes/s",
-            agent.params,
-            agent.train_samples_per_s,
-            agent.outcome.finetune.seconds,
-            agent.eval_episodes_per_s
+            agent.params, agent.train_samples_per_s, agent.outcome.finetune.seconds, agent.eval_episodes_per_s
         );
     }
     println!("world: {}", rep.world_dir.display());

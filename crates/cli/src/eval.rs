@@ -26,7 +26,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let r = eval_checkpoint(&cfg, &data, &a.checkpoint, &a.split)?;
     println!(
         "{}: SR {:.1} SPL {:.1} OSR {:.1} NE {:.2} nDTW {:.1} TL {:.2} ({} episodes, {:.1} episodes/s)",
-        r.split, r.means.sr, r.means.spl, r.means.osr, r.means.ne, r.means.ndtw, r.means.tl, r.episodes, r.episodes_per_s()
+        r.split,
+        r.means.sr,
+        r.means.spl,
+        r.means.osr,
+        r.means.ne,
+        r.means.ndtw,
+        r.means.tl,
+        r.episodes,
+        r.episodes_per_s()
     );
     if let Some(p) = &a.submit {
         vln::preds::write_official(p, &r.predictions)?;

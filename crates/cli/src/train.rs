@@ -21,7 +21,16 @@ pub struct Args {
 pub fn run(a: Args) -> anyhow::Result<()> {
     let cfg = RunConfig::from_toml_file(&a.config)?;
     let (cfg, data) = prepare(&cfg)?;
-    let out = train(&cfg, &data, &RunOptions { resume: a.resume, quiet: a.quiet, no_checkpoints: false, stop_after: None })?;
+    let out = train(
+        &cfg,
+        &data,
+        &RunOptions {
+            resume: a.resume,
+            quiet: a.quiet,
+            no_checkpoints: false,
+            stop_after: None,
+        },
+    )?;
     let pictures = crate::curves::draw_run_curves(&out.log_path, &cfg.run.name)?;
     if let Some(p) = &out.pretrain {
         println!("pretrain: {} steps in {:.0} s, {:.1} samples/s", p.steps, p.seconds, p.samples_per_s());
@@ -31,7 +40,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     for r in &out.evals {
         println!(
             "{}: SR {:.1} SPL {:.1} OSR {:.1} NE {:.2} ({} episodes, {:.1} episodes/s)",
-            r.split, r.means.sr, r.means.spl, r.means.osr, r.means.ne, r.episodes, r.episodes_per_s()
+            r.split,
+            r.means.sr,
+            r.means.spl,
+            r.means.osr,
+            r.means.ne,
+            r.episodes,
+            r.episodes_per_s()
         );
     }
     println!("checkpoints: {}/last.*, {}/best.*", cfg.run.out_dir.display(), cfg.run.out_dir.display());

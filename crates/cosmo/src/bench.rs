@@ -443,8 +443,9 @@ pub fn export(dir: &Path, cfg: &NavModelConfig) -> Result<(), CosmoError> {
     let ad = device.clone().autodiff();
     let model_ad = cfg.init(&ad);
     let model = model_ad.valid();
-    let mut store =
-        SafetensorsStore::from_file(dir.join("weights.safetensors")).skip_enum_variants(true);
+    let mut store = SafetensorsStore::from_file(dir.join("weights.safetensors"))
+        .overwrite(true)
+        .skip_enum_variants(true);
     model
         .save_into(&mut store)
         .map_err(|e| err(format!("{e:?}")))?;

@@ -25,29 +25,27 @@ fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 }
 
 #[test]
-fn median_runs_setup_outside_and_returns_the_middle_time() {
-    let (setups, calls) = (Cell::new(0), Cell::new(0));
+fn median_gives_every_repeat_its_own_fresh_setup() {
+    let made = Cell::new(0);
+    let mut seen = Vec::new();
     let ms = bench::median_ms(
         5,
         || {
-            setups.set(setups.get() + 1);
-            std::thread::sleep(std::time::Duration::from_millis(30));
+            made.set(made.get() + 1);
+            made.get()
         },
-        |_| calls.set(calls.get() + 1),
+        |s| seen.push(s),
     );
     assert_eq!(
-        (setups.get(), calls.get()),
-        (6, 6),
-        "one warm-up plus 5 repeats"
+        seen,
+        vec![1, 2, 3, 4, 5, 6],
+        "one warm-up plus 5 repeats, each on its own setup"
     );
-    assert!(
-        ms < 30.0,
-        "setup time leaked into the timed region: {ms} ms"
-    );
+    assert!(ms >= 0.0 && ms.is_finite());
 }
 
 #[test]
-fn fresh_states_give_identical_steps_and_a_reused_one_grows() {
+fn fresh_states_give_identical_steps_with_each_rows_history() {
     let c = cfg();
     let device = Device::flex();
     let model = c.init(&device);

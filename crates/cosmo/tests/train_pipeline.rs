@@ -50,7 +50,17 @@ fn tiny_run_trains_and_evaluates() {
     let cfg = tiny(&dir, 3, 4);
     let (cfg, data) = prepare(&cfg).unwrap();
     let t = std::time::Instant::now();
-    let out = train(&cfg, &data, &RunOptions { resume: false, quiet: true, no_checkpoints: false, stop_after: None }).unwrap();
+    let out = train(
+        &cfg,
+        &data,
+        &RunOptions {
+            resume: false,
+            quiet: true,
+            no_checkpoints: false,
+            stop_after: None,
+        },
+    )
+    .unwrap();
     eprintln!("took {:?}; ft {:.2} samples/s", t.elapsed(), out.finetune.samples_per_s());
     assert_eq!(out.finetune.losses.len(), 4);
     assert!(out.finetune.losses.iter().all(|(_, l)| l.is_finite() && *l > 0.0));

@@ -85,7 +85,12 @@ fn weights(base: &Path, device: &cosmo::burn::prelude::Device) -> Vec<f32> {
 }
 
 fn opts(resume: bool, stop_after: Option<u64>) -> RunOptions {
-    RunOptions { resume, quiet: true, no_checkpoints: false, stop_after }
+    RunOptions {
+        resume,
+        quiet: true,
+        no_checkpoints: false,
+        stop_after,
+    }
 }
 
 #[test]
@@ -107,7 +112,11 @@ fn killed_and_resumed_run_matches_uninterrupted_run() {
 
     let (la, lb) = (finetune_losses(&a), finetune_losses(&b));
     assert_eq!(la.len(), 6);
-    assert_eq!(lb.iter().map(|x| x.0).collect::<Vec<_>>(), vec![1, 2, 3, 4, 5, 6], "log keeps each step once");
+    assert_eq!(
+        lb.iter().map(|x| x.0).collect::<Vec<_>>(),
+        vec![1, 2, 3, 4, 5, 6],
+        "log keeps each step once"
+    );
     for ((sa, x), (sb, y)) in la.iter().zip(&lb) {
         assert_eq!(sa, sb);
         assert!((x - y).abs() <= 1e-6, "step {sa}: uninterrupted {x} vs resumed {y}");
@@ -138,7 +147,10 @@ fn damaged_and_foreign_checkpoints_are_refused() {
     // A different model config is refused, naming the differing key.
     let mut other = cfg.model.clone();
     other.hidden = 32;
-    let e = checkpoint::load_nav(&base, Some(&other), &device).err().expect("foreign config refused").to_string();
+    let e = checkpoint::load_nav(&base, Some(&other), &device)
+        .err()
+        .expect("foreign config refused")
+        .to_string();
     assert!(e.contains("model_config") && e.contains("hidden"), "{e}");
 
     // A truncated weights file is refused with the expected and found sizes.
@@ -163,7 +175,10 @@ fn damaged_and_foreign_checkpoints_are_refused() {
     assert!(e.contains("not a cosmo checkpoint"), "{e}");
     // A truncated manifest.
     std::fs::write(&manifest, r#"{"format": "cosmo-check"#).unwrap();
-    let e = checkpoint::load_nav(&base, None, &device).err().expect("truncated manifest refused").to_string();
+    let e = checkpoint::load_nav(&base, None, &device)
+        .err()
+        .expect("truncated manifest refused")
+        .to_string();
     assert!(e.contains("truncated"), "{e}");
     std::fs::remove_dir_all(&d).ok();
 }

@@ -23,7 +23,12 @@ pub fn text_batch(tokens: &[&[u32]]) -> TextBatch {
             mask.push(k < t.len());
         }
     }
-    TextBatch { batch: tokens.len(), len, ids, mask }
+    TextBatch {
+        batch: tokens.len(),
+        len,
+        ids,
+        mask,
+    }
 }
 
 /// Per-episode bookkeeping the map token needs beyond the environment:

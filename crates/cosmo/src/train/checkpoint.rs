@@ -56,7 +56,10 @@ pub fn fnv1a(bytes: &[u8]) -> String {
 
 /// Writes `bytes` to `path` through a temporary file in the same folder.
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<(), CosmoError> {
-    let err = |e: std::io::Error| CosmoError::Load { file: path.display().to_string(), detail: format!("cannot write: {e}") };
+    let err = |e: std::io::Error| CosmoError::Load {
+        file: path.display().to_string(),
+        detail: format!("cannot write: {e}"),
+    };
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(err)?;
     }
@@ -75,18 +78,34 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<(), CosmoError> {
 pub fn paths(base: &Path) -> (PathBuf, PathBuf, PathBuf) {
     let s = base.display().to_string();
     let s = s.strip_suffix(".json").unwrap_or(&s).to_string();
-    (PathBuf::from(format!("{s}.json")), PathBuf::from(format!("{s}.model.safetensors")), PathBuf::from(format!("{s}.optim.bpk")))
+    (
+        PathBuf::from(format!("{s}.json")),
+        PathBuf::from(format!("{s}.model.safetensors")),
+        PathBuf::from(format!("{s}.optim.bpk")),
+    )
 }
 
 /// The model's weights as safetensors bytes.
 pub fn model_bytes<M: ModuleSnapshot>(model: &M) -> Result<Vec<u8>, CosmoError> {
     let mut store = SafetensorsStore::from_bytes(None);
-    model.save_into(&mut store).map_err(|e| CosmoError::Load { file: "<model>".into(), detail: format!("cannot serialise: {e:?}") })?;
-    store.get_bytes().map_err(|e| CosmoError::Load { file: "<model>".into(), detail: format!("cannot serialise: {e:?}") })
+    model.save_into(&mut store).map_err(|e| CosmoError::Load {
+        file: "<model>".into(),
+        detail: format!("cannot serialise: {e:?}"),
+    })?;
+    store.get_bytes().map_err(|e| CosmoError::Load {
+        file: "<model>".into(),
+        detail: format!("cannot serialise: {e:?}"),
+    })
 }
 
 /// Saves a checkpoint; the manifest is written last.
-pub fn save<M: ModuleSnapshot>(base: &Path, model: &M, cfg: &NavModelConfig, optim: Option<&ModuleOptimizer>, state: serde_json::Value) -> Result<(), CosmoError> {
+pub fn save<M: ModuleSnapshot>(
+    base: &Path,
+    model: &M,
+    cfg: &NavModelConfig,
+    optim: Option<&ModuleOptimizer>,
+    state: serde_json::Value,
+) -> Result<(), CosmoError> {
     let (manifest_path, model_path, optim_path) = paths(base);
     let entry = |p: &Path, bytes: &[u8]| FileEntry {
         name: p.file_name().unwrap().to_string_lossy().to_string(),
@@ -97,9 +116,10 @@ pub fn save<M: ModuleSnapshot>(base: &Path, model: &M, cfg: &NavModelConfig, opt
     atomic_write(&model_path, &mb)?;
     let optimizer = match optim {
         Some(o) => {
-            let ob = o
-                .into_bytes()
-                .map_err(|e| CosmoError::Load { file: optim_path.display().to_string(), detail: format!("cannot serialise optimizer: {e:?}") })?;
+            let ob = o.into_bytes().map_err(|e| CosmoError::Load {
+                file: optim_path.display().to_string(),
+                detail: format!("cannot serialise optimizer: {e:?}"),
+            })?;
             atomic_write(&optim_path, &ob)?;
             Some(entry(&optim_path, &ob))
         }
@@ -114,21 +134,34 @@ pub fn save<M: ModuleSnapshot>(base: &Path, model: &M, cfg: &NavModelConfig, opt
         optimizer,
         state,
     };
-    atomic_write(&manifest_path, serde_json::to_string_pretty(&manifest).expect("manifest serialises").as_bytes())
+    atomic_write(
+        &manifest_path,
+        serde_json::to_string_pretty(&manifest).expect("manifest serialises").as_bytes(),
+    )
 }
 
 fn read_checked(dir: &Path, entry: &FileEntry, what: &str) -> Result<Vec<u8>, CosmoError> {
     let path = dir.join(&entry.name);
     let file = path.display().to_string();
-    let bytes = std::fs::read(&path).map_err(|e| CosmoError::Load { file: file.clone(), detail: format!("cannot read the checkpoint's {what}: {e}") })?;
+    let bytes = std::fs::read(&path).map_err(|e| CosmoError::Load {
+        file: file.clone(),
+        detail: format!("cannot read the checkpoint's {what}: {e}"),
+    })?;
     if bytes.len() as u64 != entry.bytes {
         return Err(CosmoError::Load {
             file,
-            detail: format!("truncated or altered {what}: expected {} bytes (as the manifest records), found {}", entry.bytes, bytes.len()),
+            detail: format!(
+                "truncated or altered {what}: expected {} bytes (as the manifest records), found {}",
+                entry.bytes,
+                bytes.len()
+            ),
         });
     }
     if fnv1a(&bytes) != entry.fnv1a {
-        return Err(CosmoError::Load { file, detail: format!("corrupt {what}: its FNV-1a hash does not match the manifest") });
+        return Err(CosmoError::Load {
+            file,
+            detail: format!("corrupt {what}: its FNV-1a hash does not match the manifest"),
+        });
     }
     Ok(bytes)
 }
@@ -137,17 +170,32 @@ fn read_checked(dir: &Path, entry: &FileEntry, what: &str) -> Result<Vec<u8>, Co
 pub fn read_manifest(base: &Path) -> Result<Manifest, CosmoError> {
     let (manifest_path, _, _) = paths(base);
     let file = manifest_path.display().to_string();
-    let text = std::fs::read_to_string(&manifest_path)
-        .map_err(|e| CosmoError::Load { file: file.clone(), detail: format!("cannot read the checkpoint manifest: {e}") })?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| CosmoError::Load { file: file.clone(), detail: format!("not a cosmo checkpoint manifest (truncated?): {e}") })?;
+    let text = std::fs::read_to_string(&manifest_path).map_err(|e| CosmoError::Load {
+        file: file.clone(),
+        detail: format!("cannot read the checkpoint manifest: {e}"),
+    })?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| CosmoError::Load {
+        file: file.clone(),
+        detail: format!("not a cosmo checkpoint manifest (truncated?): {e}"),
+    })?;
     if v.get("format").and_then(|f| f.as_str()) != Some(FORMAT) {
-        return Err(CosmoError::Config { file, key: "format".into(), detail: format!("expected \"{FORMAT}\": not a cosmo checkpoint") });
+        return Err(CosmoError::Config {
+            file,
+            key: "format".into(),
+            detail: format!("expected \"{FORMAT}\": not a cosmo checkpoint"),
+        });
     }
     if v.get("version").and_then(|f| f.as_u64()) != Some(VERSION as u64) {
-        return Err(CosmoError::Config { file, key: "version".into(), detail: format!("expected checkpoint version {VERSION}") });
+        return Err(CosmoError::Config {
+            file,
+            key: "version".into(),
+            detail: format!("expected checkpoint version {VERSION}"),
+        });
     }
-    serde_json::from_value(v).map_err(|e| CosmoError::Load { file, detail: format!("malformed manifest: {e}") })
+    serde_json::from_value(v).map_err(|e| CosmoError::Load {
+        file,
+        detail: format!("malformed manifest: {e}"),
+    })
 }
 
 struct SetIds {
@@ -183,7 +231,12 @@ pub fn load_nav(base: &Path, expect: Option<&NavModelConfig>, device: &Device) -
 /// structure), refusing one written for another model config (`expect`,
 /// when given) or whose files are truncated or altered. The model gets the
 /// parameter ids it was saved with, so the optimizer state lines up with it.
-pub fn load<M: ModuleSnapshot>(base: &Path, expect: Option<&NavModelConfig>, mut model: M, fresh_optim: Option<ModuleOptimizer>) -> Result<Loaded<M>, CosmoError> {
+pub fn load<M: ModuleSnapshot>(
+    base: &Path,
+    expect: Option<&NavModelConfig>,
+    mut model: M,
+    fresh_optim: Option<ModuleOptimizer>,
+) -> Result<Loaded<M>, CosmoError> {
     let manifest = read_manifest(base)?;
     let (manifest_path, _, _) = paths(base);
     let dir = manifest_path.parent().map(Path::to_path_buf).unwrap_or_default();
@@ -198,25 +251,45 @@ pub fn load<M: ModuleSnapshot>(base: &Path, expect: Option<&NavModelConfig>, mut
                 .filter(|(k, v)| b.get(k.as_str()) != Some(v))
                 .map(|(k, v)| format!("{k} (run: {v}, checkpoint: {})", b.get(k.as_str()).cloned().unwrap_or_default()))
                 .collect();
-            return Err(CosmoError::Config { file, key: "model_config".into(), detail: format!("checkpoint of a different model: {}", diff.join(", ")) });
+            return Err(CosmoError::Config {
+                file,
+                key: "model_config".into(),
+                detail: format!("checkpoint of a different model: {}", diff.join(", ")),
+            });
         }
     }
     let mb = read_checked(&dir, &manifest.model, "model weights")?;
     let mut store = SafetensorsStore::from_bytes(Some(mb));
     let model_file = dir.join(&manifest.model.name).display().to_string();
-    let res = model.load_from(&mut store).map_err(|e| CosmoError::Load { file: model_file.clone(), detail: format!("unreadable safetensors: {e:?}") })?;
+    let res = model.load_from(&mut store).map_err(|e| CosmoError::Load {
+        file: model_file.clone(),
+        detail: format!("unreadable safetensors: {e:?}"),
+    })?;
     if !res.errors.is_empty() || !res.missing.is_empty() {
-        return Err(CosmoError::Load { file: model_file, detail: format!("weights do not fit the model: missing {:?}, errors {:?}", res.missing, res.errors) });
+        return Err(CosmoError::Load {
+            file: model_file,
+            detail: format!("weights do not fit the model: missing {:?}, errors {:?}", res.missing, res.errors),
+        });
     }
     if manifest.param_ids.len() != param_ids(&model).len() {
-        return Err(CosmoError::Config { file, key: "param_ids".into(), detail: format!("expected {} parameter ids", param_ids(&model).len()) });
+        return Err(CosmoError::Config {
+            file,
+            key: "param_ids".into(),
+            detail: format!("expected {} parameter ids", param_ids(&model).len()),
+        });
     }
-    let model = model.map(&mut SetIds { ids: manifest.param_ids.clone(), next: 0 });
+    let model = model.map(&mut SetIds {
+        ids: manifest.param_ids.clone(),
+        next: 0,
+    });
     let optimizer = match (fresh_optim, &manifest.optimizer) {
         (Some(o), Some(entry)) => {
             let ob = read_checked(&dir, entry, "optimizer state")?;
             let path = dir.join(&entry.name).display().to_string();
-            Some(o.from_bytes(burn::tensor::Bytes::from_bytes_vec(ob)).map_err(|e| CosmoError::Load { file: path, detail: format!("unreadable optimizer state: {e:?}") })?)
+            Some(o.from_bytes(burn::tensor::Bytes::from_bytes_vec(ob)).map_err(|e| CosmoError::Load {
+                file: path,
+                detail: format!("unreadable optimizer state: {e:?}"),
+            })?)
         }
         (o, _) => o,
     };

@@ -108,7 +108,14 @@ impl NavData {
                 (house.scan.clone(), per_vp)
             })
             .collect();
-        Ok(NavData { conn, graphs, splits, vocab, feat_dim: f, features })
+        Ok(NavData {
+            conn,
+            graphs,
+            splits,
+            vocab,
+            feat_dim: f,
+            features,
+        })
     }
 
     pub fn split(&self, name: &str) -> Result<&[NavItem], CosmoError> {
@@ -138,5 +145,8 @@ impl NavData {
 }
 
 pub fn vln_err(e: vln::Error) -> CosmoError {
-    CosmoError::Load { file: "<vln>".into(), detail: e.to_string() }
+    CosmoError::Load {
+        file: "<vln>".into(),
+        detail: e.to_string(),
+    }
 }

@@ -47,7 +47,13 @@ pub struct Row {
 impl Row {
     fn from_means(name: &str, m: &Value) -> Row {
         let f = |k: &str| m.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
-        Row { name: name.into(), sr: f("sr"), spl: f("spl"), osr: f("osr"), ne: f("ne") }
+        Row {
+            name: name.into(),
+            sr: f("sr"),
+            spl: f("spl"),
+            osr: f("osr"),
+            ne: f("ne"),
+        }
     }
     pub fn json(&self) -> Value {
         let r = |x: f64| (x * 100.0).round() / 100.0;
@@ -127,7 +133,16 @@ fn param_count<M: Module>(m: &M) -> usize {
 }
 
 fn run_agent(name: &str, cfg: &RunConfig, data: &super::data::NavData, world_dir: &Path, quiet: bool) -> Result<AgentRun, CosmoError> {
-    let outcome = train(cfg, data, &RunOptions { resume: false, quiet, no_checkpoints: false, stop_after: None })?;
+    let outcome = train(
+        cfg,
+        data,
+        &RunOptions {
+            resume: false,
+            quiet,
+            no_checkpoints: false,
+            stop_after: None,
+        },
+    )?;
     let valid = outcome.model.valid();
     let r = evaluate(&valid, data, "val_unseen", 32, 0, cfg.finetune.max_actions, &Device::default())?;
     // Score the official-format predictions with the file-level evaluator.
@@ -183,5 +198,13 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, CosmoError> {
     let oracle = run_baseline(&world_dir, Task::R2r, "val_unseen", Policy::Oracle, 0, None)
         .ok()
         .map(|o| Row::from_means(Policy::Oracle.name(), &o.report.means_json()));
-    Ok(DemoReport { cosmo, duet, baselines, oracle, episodes, minutes: started.elapsed().as_secs_f64() / 60.0, world_dir })
+    Ok(DemoReport {
+        cosmo,
+        duet,
+        baselines,
+        oracle,
+        episodes,
+        minutes: started.elapsed().as_secs_f64() / 60.0,
+        world_dir,
+    })
 }

@@ -45,7 +45,15 @@ pub fn flatten(traj: &[(usize, f64, f64)]) -> Vec<usize> {
 
 /// Runs the agent greedily on (at most `limit`, 0 = all) items of `split`.
 /// `model` should be the inference copy (`Module::valid`) on `device`.
-pub fn evaluate(model: &NavModel, data: &NavData, split: &str, batch: usize, limit: usize, max_actions: usize, device: &Device) -> Result<EvalResult, CosmoError> {
+pub fn evaluate(
+    model: &NavModel,
+    data: &NavData,
+    split: &str,
+    batch: usize,
+    limit: usize,
+    max_actions: usize,
+    device: &Device,
+) -> Result<EvalResult, CosmoError> {
     let items = data.split(split)?;
     let items: Vec<&NavItem> = items.iter().take(if limit == 0 { usize::MAX } else { limit }).collect();
     let started = Instant::now();

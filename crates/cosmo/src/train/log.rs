@@ -23,7 +23,10 @@ impl JsonlLog {
     /// most `keep_until` (all records when None; a fresh file when Some(0)
     /// and the phase restarts).
     pub fn open(path: &Path, keep_until: Option<(&str, u64)>) -> Result<Self, CosmoError> {
-        let err = |e: std::io::Error| CosmoError::Load { file: path.display().to_string(), detail: e.to_string() };
+        let err = |e: std::io::Error| CosmoError::Load {
+            file: path.display().to_string(),
+            detail: e.to_string(),
+        };
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(err)?;
         }
@@ -45,24 +48,37 @@ impl JsonlLog {
             super::checkpoint::atomic_write(path, text.as_bytes())?;
         }
         let file = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(err)?;
-        Ok(JsonlLog { path: path.to_path_buf(), file: Some(file) })
+        Ok(JsonlLog {
+            path: path.to_path_buf(),
+            file: Some(file),
+        })
     }
 
     /// A log that writes nothing (quick runs, tests).
     pub fn none() -> Self {
-        JsonlLog { path: PathBuf::new(), file: None }
+        JsonlLog {
+            path: PathBuf::new(),
+            file: None,
+        }
     }
 
     pub fn write(&mut self, record: &Value) -> Result<(), CosmoError> {
         if let Some(f) = &mut self.file {
-            writeln!(f, "{record}").map_err(|e| CosmoError::Load { file: self.path.display().to_string(), detail: e.to_string() })?;
+            writeln!(f, "{record}").map_err(|e| CosmoError::Load {
+                file: self.path.display().to_string(),
+                detail: e.to_string(),
+            })?;
         }
         Ok(())
     }
 
     /// Every record of a JSONL file (unparsable lines skipped).
     pub fn read(path: &Path) -> Vec<Value> {
-        std::fs::read_to_string(path).unwrap_or_default().lines().filter_map(|l| serde_json::from_str(l).ok()).collect()
+        std::fs::read_to_string(path)
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect()
     }
 }
 
@@ -92,7 +108,15 @@ impl Progress {
             b
         });
         let now = Instant::now();
-        Progress { bar, label: label.into(), total, start_step: start, started: now, last_plain: now, quiet }
+        Progress {
+            bar,
+            label: label.into(),
+            total,
+            start_step: start,
+            started: now,
+            last_plain: now,
+            quiet,
+        }
     }
 
     /// Reports that `step` steps are done.
@@ -103,7 +127,11 @@ impl Progress {
         } else if !self.quiet && (self.last_plain.elapsed() >= Duration::from_secs(5) || step == self.total) {
             self.last_plain = Instant::now();
             let rate = self.rate(step);
-            let eta = if rate > 0.0 { (self.total.saturating_sub(step)) as f64 / rate } else { 0.0 };
+            let eta = if rate > 0.0 {
+                (self.total.saturating_sub(step)) as f64 / rate
+            } else {
+                0.0
+            };
             eprintln!("{:>10} {step}/{} {msg} ({rate:.2} steps/s, ETA {eta:.0}s)", self.label, self.total);
         }
     }

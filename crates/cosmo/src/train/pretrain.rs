@@ -29,7 +29,10 @@ pub struct PretrainModel {
 
 impl PretrainModel {
     pub fn new(nav: NavModel, hidden: usize, vocab: usize, device: &Device) -> Self {
-        PretrainModel { nav, mlm: LinearConfig::new(hidden, vocab).init(device) }
+        PretrainModel {
+            nav,
+            mlm: LinearConfig::new(hidden, vocab).init(device),
+        }
     }
 }
 
@@ -69,7 +72,11 @@ pub fn check_tasks(cfg: &PretrainSection, file: &str) -> Result<(), CosmoError> 
         }
     }
     if cfg.mlm + cfg.sap <= 0.0 {
-        return Err(CosmoError::Config { file: file.into(), key: "pretrain".into(), detail: "mlm or sap needs a positive ratio".into() });
+        return Err(CosmoError::Config {
+            file: file.into(),
+            key: "pretrain".into(),
+            detail: "mlm or sap needs a positive ratio".into(),
+        });
     }
     Ok(())
 }
@@ -124,7 +131,14 @@ pub fn mlm_loss(model: &PretrainModel, items: &[&NavItem], vocab: usize, rng: &m
 
 /// SAP loss: teacher-forced rollout along the expert (= shortest, as the
 /// synthetic paths are) route, every step's action scored.
-pub fn sap_loss(model: &PretrainModel, data: &NavData, items: &[&NavItem], max_actions: usize, rng: &mut Rng, device: &Device) -> Result<(Tensor<1>, f64), CosmoError> {
+pub fn sap_loss(
+    model: &PretrainModel,
+    data: &NavData,
+    items: &[&NavItem],
+    max_actions: usize,
+    rng: &mut Rng,
+    device: &Device,
+) -> Result<(Tensor<1>, f64), CosmoError> {
     let r = rollout(&model.nav, data, items, Feedback::Teacher, max_actions, rng, device)?;
     let acc = r.agree as f64 / r.decisions.max(1) as f64;
     Ok((r.loss.unwrap_or_else(|| Tensor::<1>::zeros([1], device)), acc))

@@ -28,7 +28,9 @@ pub mod purpose {
 
 impl Rng {
     pub fn new(seed: u64) -> Self {
-        Rng { state: mix(seed ^ 0x9E37_79B9_7F4A_7C15) }
+        Rng {
+            state: mix(seed ^ 0x9E37_79B9_7F4A_7C15),
+        }
     }
 
     /// The stream for (seed, purpose, index).
@@ -90,7 +92,12 @@ pub struct DataOrder {
 
 impl DataOrder {
     pub fn new(seed: u64, n: usize) -> Self {
-        let mut o = DataOrder { seed, n, epoch: u64::MAX, perm: Vec::new() };
+        let mut o = DataOrder {
+            seed,
+            n,
+            epoch: u64::MAX,
+            perm: Vec::new(),
+        };
         o.load_epoch(0);
         o
     }

@@ -84,7 +84,11 @@ pub fn rollout(
         let g = map.tokens;
         let scores: Vec<f32> = out.fused.clone().into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 scores");
         let valid: Vec<bool> = out.fused_mask.clone().into_data().try_to_vec::<bool>().expect("bool mask");
-        let experts = if feedback == Feedback::Greedy { vec![Action::Stop; b] } else { env.expert_actions() };
+        let experts = if feedback == Feedback::Greedy {
+            vec![Action::Stop; b]
+        } else {
+            env.expert_actions()
+        };
         let mut actions = Vec::with_capacity(b);
         for r in 0..b {
             let row = &scores[r * g..(r + 1) * g];

@@ -100,7 +100,10 @@ pub fn pretrain(cfg: &RunConfig, data: &NavData, opts: &RunOptions, log: &mut Js
         |m: &PretrainModel, step, rng| {
             let items: Vec<&NavItem> = order.batch(step, p.batch).into_iter().map(|i| &train[i]).collect();
             let task = draw_task(p, &mut Rng::stream(cfg.run.seed, purpose::TASK, step));
-            let mut info = StepInfo { samples: items.len(), fields: Map::new() };
+            let mut info = StepInfo {
+                samples: items.len(),
+                fields: Map::new(),
+            };
             info.fields.insert("task".into(), json!(task.name()));
             let loss = match task {
                 PretrainTask::Mlm => mlm_loss(m, &items, vocab, rng, &device),
@@ -122,7 +125,13 @@ fn eval_fields(r: &EvalResult) -> Value {
 }
 
 /// DAgger fine-tuning from `init` (or a fresh model).
-pub fn finetune(cfg: &RunConfig, data: &NavData, init: Option<NavModel>, opts: &RunOptions, log: &mut JsonlLog) -> Result<(NavModel, PhaseSummary, Vec<EvalResult>), CosmoError> {
+pub fn finetune(
+    cfg: &RunConfig,
+    data: &NavData,
+    init: Option<NavModel>,
+    opts: &RunOptions,
+    log: &mut JsonlLog,
+) -> Result<(NavModel, PhaseSummary, Vec<EvalResult>), CosmoError> {
     let f = &cfg.finetune;
     let device = train_device();
     let eval_device = Device::default();
@@ -161,9 +170,13 @@ pub fn finetune(cfg: &RunConfig, data: &NavData, init: Option<NavModel>, opts: &
             let sp = rollout(m, data, &items, Feedback::Sample, f.max_actions, rng, &device)?;
             let zero = || Tensor::<1>::zeros([1], &device);
             let loss = tf.loss.unwrap_or_else(zero) * f.teacher_weight + sp.loss.unwrap_or_else(zero) * f.sample_weight;
-            let mut info = StepInfo { samples: 2 * items.len(), fields: Map::new() };
+            let mut info = StepInfo {
+                samples: 2 * items.len(),
+                fields: Map::new(),
+            };
             info.fields.insert("tf_acc".into(), json!(tf.agree as f64 / tf.decisions.max(1) as f64));
-            info.fields.insert("sample_acc".into(), json!(sp.agree as f64 / sp.decisions.max(1) as f64));
+            info.fields
+                .insert("sample_acc".into(), json!(sp.agree as f64 / sp.decisions.max(1) as f64));
             Ok((loss, info))
         },
         |m: &NavModel, step, extra: &mut Value, progress| {
@@ -188,7 +201,11 @@ pub fn finetune(cfg: &RunConfig, data: &NavData, init: Option<NavModel>, opts: &
                 if first.score() > best {
                     *extra = json!({"best_score": first.score(), "best_step": step, "split": first.split});
                     if !opts.no_checkpoints {
-                        let st = TrainerState { phase: "finetune".into(), step, extra: extra.clone() };
+                        let st = TrainerState {
+                            phase: "finetune".into(),
+                            step,
+                            extra: extra.clone(),
+                        };
                         save_state(&best_base, m, &cfg.model, None, &st)?;
                     }
                 }
@@ -203,7 +220,10 @@ pub fn finetune(cfg: &RunConfig, data: &NavData, init: Option<NavModel>, opts: &
 /// Pretraining (when `pretrain.steps > 0`) then fine-tuning.
 pub fn train(cfg: &RunConfig, data: &NavData, opts: &RunOptions) -> Result<RunOutcome, CosmoError> {
     let out = &cfg.run.out_dir;
-    std::fs::create_dir_all(out).map_err(|e| CosmoError::Load { file: out.display().to_string(), detail: e.to_string() })?;
+    std::fs::create_dir_all(out).map_err(|e| CosmoError::Load {
+        file: out.display().to_string(),
+        detail: e.to_string(),
+    })?;
     atomic_write(&out.join("config.toml"), cfg.to_toml().as_bytes())?;
     let log_path = out.join("log.jsonl");
     let mut log = if opts.no_checkpoints {
@@ -223,7 +243,13 @@ pub fn train(cfg: &RunConfig, data: &NavData, opts: &RunOptions) -> Result<RunOu
         (None, None)
     };
     let (model, ft, evals) = finetune(cfg, data, init, opts, &mut log)?;
-    Ok(RunOutcome { model, pretrain: pre, finetune: ft, evals, log_path })
+    Ok(RunOutcome {
+        model,
+        pretrain: pre,
+        finetune: ft,
+        evals,
+        log_path,
+    })
 }
 
 /// Opens the log of a resumed run, dropping records past each phase's checkpoint.
@@ -243,7 +269,9 @@ pub fn pretrain_run(cfg: &RunConfig, data: &NavData, opts: &RunOptions) -> Resul
     let out = &cfg.run.out_dir;
     atomic_write(&out.join("config.toml"), cfg.to_toml().as_bytes())?;
     let log_path = out.join("log.jsonl");
-    let mut log = if opts.resume { resume_log(&log_path, out)? } else {
+    let mut log = if opts.resume {
+        resume_log(&log_path, out)?
+    } else {
         atomic_write(&log_path, b"")?;
         JsonlLog::open(&log_path, None)?
     };

@@ -28,7 +28,12 @@ pub struct RunSection {
 
 impl Default for RunSection {
     fn default() -> Self {
-        RunSection { name: "run".into(), out_dir: PathBuf::from("runs/run"), seed: 0, task: Task::R2r }
+        RunSection {
+            name: "run".into(),
+            out_dir: PathBuf::from("runs/run"),
+            seed: 0,
+            task: Task::R2r,
+        }
     }
 }
 
@@ -94,7 +99,12 @@ pub struct DataSection {
 
 impl Default for DataSection {
     fn default() -> Self {
-        DataSection { source: "synthetic".into(), dir: None, max_instr_len: 80, synth: SynthSection::default() }
+        DataSection {
+            source: "synthetic".into(),
+            dir: None,
+            max_instr_len: 80,
+            synth: SynthSection::default(),
+        }
     }
 }
 
@@ -130,7 +140,12 @@ impl Default for PretrainSection {
         PretrainSection {
             steps: 0,
             batch: 8,
-            optim: OptimSection { lr: 5e-5, warmup: 100, weight_decay: 0.01, grad_clip: 40.0 },
+            optim: OptimSection {
+                lr: 5e-5,
+                warmup: 100,
+                weight_decay: 0.01,
+                grad_clip: 40.0,
+            },
             mlm: 1.0,
             mrc: 1.0,
             sap: 1.0,
@@ -170,7 +185,12 @@ impl Default for FinetuneSection {
         FinetuneSection {
             steps: 0,
             batch: 8,
-            optim: OptimSection { lr: 1e-5, warmup: 0, weight_decay: 0.01, grad_clip: 40.0 },
+            optim: OptimSection {
+                lr: 1e-5,
+                warmup: 0,
+                weight_decay: 0.01,
+                grad_clip: 40.0,
+            },
             teacher_weight: 0.2,
             sample_weight: 1.0,
             max_actions: 15,
@@ -198,12 +218,19 @@ const SECTIONS: [&str; 5] = ["run", "data", "model", "pretrain", "finetune"];
 impl RunConfig {
     pub fn from_toml_file(path: &Path) -> Result<Self, CosmoError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| CosmoError::Load { file: file.clone(), detail: e.to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|e| CosmoError::Load {
+            file: file.clone(),
+            detail: e.to_string(),
+        })?;
         Self::from_toml_str(&text, &file)
     }
 
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, CosmoError> {
-        let err = |key: &str, detail: String| CosmoError::Config { file: file.to_string(), key: key.to_string(), detail };
+        let err = |key: &str, detail: String| CosmoError::Config {
+            file: file.to_string(),
+            key: key.to_string(),
+            detail,
+        };
         let root: toml::Table = toml::from_str(text).map_err(|e| err("", e.to_string()))?;
         if let Some(k) = root.keys().find(|k| !SECTIONS.contains(&k.as_str())) {
             return Err(err(k, format!("unknown section (expected one of {SECTIONS:?})")));
@@ -237,16 +264,25 @@ impl RunConfig {
     /// Cross-field checks: (key, what was expected).
     pub fn check(&self) -> Result<(), (&'static str, String)> {
         if !["synthetic", "files"].contains(&self.data.source.as_str()) {
-            return Err(("data.source", format!("expected \"synthetic\" or \"files\", got \"{}\"", self.data.source)));
+            return Err((
+                "data.source",
+                format!("expected \"synthetic\" or \"files\", got \"{}\"", self.data.source),
+            ));
         }
         if self.data.source == "files" && self.data.dir.is_none() {
             return Err(("data.dir", "a dataset folder is required when data.source = \"files\"".into()));
         }
         if self.data.source == "synthetic" && self.data.synth.feature_dim != self.model.feat_dim {
-            return Err(("model.feat_dim", format!("expected data.synth.feature_dim = {}", self.data.synth.feature_dim)));
+            return Err((
+                "model.feat_dim",
+                format!("expected data.synth.feature_dim = {}", self.data.synth.feature_dim),
+            ));
         }
         if self.data.max_instr_len < 3 || self.data.max_instr_len > self.model.max_positions {
-            return Err(("data.max_instr_len", format!("expected 3..={} (the model's max_positions)", self.model.max_positions)));
+            return Err((
+                "data.max_instr_len",
+                format!("expected 3..={} (the model's max_positions)", self.model.max_positions),
+            ));
         }
         for (k, b) in [("pretrain.batch", self.pretrain.batch), ("finetune.batch", self.finetune.batch)] {
             if b == 0 {
@@ -268,7 +304,10 @@ impl RunConfig {
         }
         for s in &self.finetune.eval_splits {
             if !["val_seen", "val_unseen", "train", "test"].contains(&s.as_str()) {
-                return Err(("finetune.eval_splits", format!("unknown split `{s}` (expected val_seen, val_unseen, train)")));
+                return Err((
+                    "finetune.eval_splits",
+                    format!("unknown split `{s}` (expected val_seen, val_unseen, train)"),
+                ));
             }
         }
         Ok(())

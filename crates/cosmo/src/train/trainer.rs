@@ -79,14 +79,25 @@ fn tensor_value(t: &Tensor<1>) -> f64 {
 /// Runs (or resumes) one phase. `step_fn(model, step, rng)` returns the loss
 /// of 0-based step `step`; `eval_fn(model, steps_done, extra)` runs every
 /// `eval_every` steps and at the end, and may record state in `extra`.
-pub fn run_phase<M, S, E>(spec: &PhaseSpec<'_>, mut model: M, resume: bool, log: &mut JsonlLog, mut step_fn: S, mut eval_fn: E) -> Result<(M, TrainerState, PhaseSummary), CosmoError>
+pub fn run_phase<M, S, E>(
+    spec: &PhaseSpec<'_>,
+    mut model: M,
+    resume: bool,
+    log: &mut JsonlLog,
+    mut step_fn: S,
+    mut eval_fn: E,
+) -> Result<(M, TrainerState, PhaseSummary), CosmoError>
 where
     M: Module + ModuleSnapshot + Clone,
     S: FnMut(&M, u64, &mut Rng) -> Result<(Tensor<1>, StepInfo), CosmoError>,
     E: FnMut(&M, u64, &mut Value, &Progress) -> Result<Map<String, Value>, CosmoError>,
 {
     let mut optim = adamw(spec.optim);
-    let mut state = TrainerState { phase: spec.phase.into(), step: 0, extra: Value::Null };
+    let mut state = TrainerState {
+        phase: spec.phase.into(),
+        step: 0,
+        extra: Value::Null,
+    };
     let mut resumed_from = None;
     if let (true, Some(base)) = (resume, &spec.checkpoint) {
         if checkpoint::paths(base).0.exists() {
@@ -162,11 +173,23 @@ where
         }
     }
     progress.finish();
-    let summary = PhaseSummary { steps: state.step - start, seconds: started.elapsed().as_secs_f64(), samples, losses, resumed_from };
+    let summary = PhaseSummary {
+        steps: state.step - start,
+        seconds: started.elapsed().as_secs_f64(),
+        samples,
+        losses,
+        resumed_from,
+    };
     Ok((model, state, summary))
 }
 
-pub fn save_state<M: ModuleSnapshot>(base: &Path, model: &M, cfg: &NavModelConfig, optim: Option<&burn::optim::ModuleOptimizer>, state: &TrainerState) -> Result<(), CosmoError> {
+pub fn save_state<M: ModuleSnapshot>(
+    base: &Path,
+    model: &M,
+    cfg: &NavModelConfig,
+    optim: Option<&burn::optim::ModuleOptimizer>,
+    state: &TrainerState,
+) -> Result<(), CosmoError> {
     checkpoint::save(base, model, cfg, optim, serde_json::to_value(state).expect("state serialises"))
 }
 
