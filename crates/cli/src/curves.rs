@@ -20,7 +20,13 @@ pub fn draw_run_curves(log: &Path, title: &str) -> anyhow::Result<Vec<PathBuf>> 
             })
             .collect();
         let path = dir.join("loss.png");
-        save_chart(&path, &format!("{title}: training loss"), "step", "loss (5-point mean)", &series)?;
+        save_chart(
+            &path,
+            &format!("{title}: training loss"),
+            "step",
+            "loss (5-point mean)",
+            &series,
+        )?;
         out.push(path);
     }
     if !c.validation.is_empty() {
@@ -33,7 +39,13 @@ pub fn draw_run_curves(log: &Path, title: &str) -> anyhow::Result<Vec<PathBuf>> 
             })
             .collect();
         let path = dir.join("validation.png");
-        save_chart(&path, &format!("{title}: validation"), "fine-tuning step", "x100", &series)?;
+        save_chart(
+            &path,
+            &format!("{title}: validation"),
+            "fine-tuning step",
+            "x100",
+            &series,
+        )?;
         out.push(path);
     }
     Ok(out)

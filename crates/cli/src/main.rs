@@ -2,19 +2,19 @@
 
 use clap::{Parser, Subcommand};
 
+mod baseline;
+mod data;
 mod env_cmd;
 mod report;
 mod score;
 mod synth;
-mod baseline;
-mod data;
 mod viz;
 
 mod bench;
-mod info;
 mod curves;
 mod demo;
 mod eval;
+mod info;
 mod pretrain;
 mod train;
 
@@ -22,7 +22,11 @@ mod train;
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 #[derive(Parser)]
-#[command(name = "cosmo", version, about = "Low-cost vision-and-language navigation (COSMO, DUET) in Rust")]
+#[command(
+    name = "cosmo",
+    version,
+    about = "Low-cost vision-and-language navigation (COSMO, DUET) in Rust"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

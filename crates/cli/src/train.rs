@@ -33,10 +33,20 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     )?;
     let pictures = crate::curves::draw_run_curves(&out.log_path, &cfg.run.name)?;
     if let Some(p) = &out.pretrain {
-        println!("pretrain: {} steps in {:.0} s, {:.1} samples/s", p.steps, p.seconds, p.samples_per_s());
+        println!(
+            "pretrain: {} steps in {:.0} s, {:.1} samples/s",
+            p.steps,
+            p.seconds,
+            p.samples_per_s()
+        );
     }
     let f = &out.finetune;
-    println!("finetune: {} steps in {:.0} s, {:.1} episodes/s", f.steps, f.seconds, f.samples_per_s());
+    println!(
+        "finetune: {} steps in {:.0} s, {:.1} episodes/s",
+        f.steps,
+        f.seconds,
+        f.samples_per_s()
+    );
     for r in &out.evals {
         println!(
             "{}: SR {:.1} SPL {:.1} OSR {:.1} NE {:.2} ({} episodes, {:.1} episodes/s)",
@@ -49,7 +59,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             r.episodes_per_s()
         );
     }
-    println!("checkpoints: {}/last.*, {}/best.*", cfg.run.out_dir.display(), cfg.run.out_dir.display());
+    println!(
+        "checkpoints: {}/last.*, {}/best.*",
+        cfg.run.out_dir.display(),
+        cfg.run.out_dir.display()
+    );
     for p in pictures {
         println!("picture: {}", p.display());
     }

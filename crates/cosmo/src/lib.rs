@@ -1,6 +1,5 @@
 //! COSMO and DUET in burn: selective scans (fused, with hand-written
 //! backward), the encoders and heads of DESIGN §5, training and inference.
-pub mod scan;
 pub mod bench;
 pub mod blocks;
 pub mod branch;
@@ -14,7 +13,8 @@ pub mod layout;
 pub mod model;
 pub mod node;
 pub mod ops;
+pub mod probe;
+pub mod scan;
 pub mod text;
 pub mod train;
-pub mod probe;
 pub use burn;

@@ -369,7 +369,11 @@ fn loaded_bert_matches_naive_reference() {
     let idt =
         Tensor::<1, Int>::from_data(TensorData::new(ids.clone(), [14]), &device).reshape([2, 7]);
     let mt = Tensor::<1, Bool>::from_data(TensorData::new(mask, [14]), &device).reshape([2, 7]);
-    let out: Vec<f32> = enc.forward(idt, &mt).into_data().try_to_vec::<f32>().unwrap();
+    let out: Vec<f32> = enc
+        .forward(idt, &mt)
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
     let mut max_err = 0f32;
     for r in 0..2 {
         let want = reference(&tensors, &ids[r * 7..r * 7 + valid[r]], valid[r]);

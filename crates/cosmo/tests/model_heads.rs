@@ -49,7 +49,12 @@ fn fused_scores_follow_the_backtracking_rule() {
     // Local scores exist only for stop and candidate views.
     let local_valid: Vec<bool> = l.iter().map(|x| *x != MASKED).collect();
     assert_eq!(local_valid, vec![true, true, false, true, false, false]);
-    let mask: Vec<bool> = o.fused_mask.clone().into_data().try_to_vec::<bool>().unwrap();
+    let mask: Vec<bool> = o
+        .fused_mask
+        .clone()
+        .into_data()
+        .try_to_vec::<bool>()
+        .unwrap();
     assert_eq!(mask, vec![true, false, false, true, true]);
     // Step 1 has no visited candidate: ghosts take their own candidate view.
     let (f, g, l) = (

@@ -61,14 +61,27 @@ fn tiny_run_trains_and_evaluates() {
         },
     )
     .unwrap();
-    eprintln!("took {:?}; ft {:.2} samples/s", t.elapsed(), out.finetune.samples_per_s());
+    eprintln!(
+        "took {:?}; ft {:.2} samples/s",
+        t.elapsed(),
+        out.finetune.samples_per_s()
+    );
     assert_eq!(out.finetune.losses.len(), 4);
-    assert!(out.finetune.losses.iter().all(|(_, l)| l.is_finite() && *l > 0.0));
+    assert!(out
+        .finetune
+        .losses
+        .iter()
+        .all(|(_, l)| l.is_finite() && *l > 0.0));
     let ev = &out.evals[0];
     assert_eq!(ev.episodes, data.split("val_unseen").unwrap().len());
     assert!((0.0..=100.0).contains(&ev.means.sr));
     assert!(dir.join("last.json").exists() && dir.join("best.model.safetensors").exists());
     let log = cosmo::train::log::JsonlLog::read(&dir.join("log.jsonl"));
-    assert_eq!(log.iter().filter(|r| r["phase"] == "finetune" && r.get("loss").is_some()).count(), 4);
+    assert_eq!(
+        log.iter()
+            .filter(|r| r["phase"] == "finetune" && r.get("loss").is_some())
+            .count(),
+        4
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -75,7 +75,13 @@ fn weights(base: &Path, device: &cosmo::burn::prelude::Device) -> Vec<f32> {
     struct All(Vec<f32>);
     impl ModuleVisitor for All {
         fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            self.0.extend(p.val().into_data().convert::<f32>().as_slice::<f32>().unwrap());
+            self.0.extend(
+                p.val()
+                    .into_data()
+                    .convert::<f32>()
+                    .as_slice::<f32>()
+                    .unwrap(),
+            );
         }
     }
     let m = checkpoint::load_nav(base, None, device).unwrap();
@@ -119,13 +125,23 @@ fn killed_and_resumed_run_matches_uninterrupted_run() {
     );
     for ((sa, x), (sb, y)) in la.iter().zip(&lb) {
         assert_eq!(sa, sb);
-        assert!((x - y).abs() <= 1e-6, "step {sa}: uninterrupted {x} vs resumed {y}");
+        assert!(
+            (x - y).abs() <= 1e-6,
+            "step {sa}: uninterrupted {x} vs resumed {y}"
+        );
     }
     // The safetensors bytes may differ in metadata; the weights may not.
     let device = cosmo::burn::prelude::Device::default();
-    let (wa, wb) = (weights(&a.join("last"), &device), weights(&b.join("last"), &device));
+    let (wa, wb) = (
+        weights(&a.join("last"), &device),
+        weights(&b.join("last"), &device),
+    );
     assert_eq!(wa.len(), wb.len());
-    let worst = wa.iter().zip(&wb).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+    let worst = wa
+        .iter()
+        .zip(&wb)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
     assert!(worst <= 1e-6, "final weights differ by up to {worst}");
     std::fs::remove_dir_all(&a).ok();
     std::fs::remove_dir_all(&b).ok();
@@ -157,8 +173,14 @@ fn damaged_and_foreign_checkpoints_are_refused() {
     let (manifest, weights, _) = checkpoint::paths(&base);
     let bytes = std::fs::read(&weights).unwrap();
     std::fs::write(&weights, &bytes[..bytes.len() / 2]).unwrap();
-    let e = checkpoint::load_nav(&base, None, &device).err().expect("truncated refused").to_string();
-    assert!(e.contains("truncated") && e.contains(&bytes.len().to_string()), "{e}");
+    let e = checkpoint::load_nav(&base, None, &device)
+        .err()
+        .expect("truncated refused")
+        .to_string();
+    assert!(
+        e.contains("truncated") && e.contains(&bytes.len().to_string()),
+        "{e}"
+    );
     std::fs::write(&weights, &bytes).unwrap();
 
     // Same size, flipped byte: the hash catches it.
@@ -166,12 +188,18 @@ fn damaged_and_foreign_checkpoints_are_refused() {
     let k = flipped.len() - 3;
     flipped[k] ^= 0xff;
     std::fs::write(&weights, &flipped).unwrap();
-    let e = checkpoint::load_nav(&base, None, &device).err().expect("corrupt refused").to_string();
+    let e = checkpoint::load_nav(&base, None, &device)
+        .err()
+        .expect("corrupt refused")
+        .to_string();
     assert!(e.contains("corrupt"), "{e}");
 
     // A JSON file that is not a cosmo manifest.
     std::fs::write(&manifest, r#"{"format": "something-else"}"#).unwrap();
-    let e = checkpoint::load_nav(&base, None, &device).err().expect("foreign refused").to_string();
+    let e = checkpoint::load_nav(&base, None, &device)
+        .err()
+        .expect("foreign refused")
+        .to_string();
     assert!(e.contains("not a cosmo checkpoint"), "{e}");
     // A truncated manifest.
     std::fs::write(&manifest, r#"{"format": "cosmo-check"#).unwrap();

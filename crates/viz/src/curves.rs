@@ -15,7 +15,9 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
 }
 
-const COLOURS: [&str; 6] = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b"];
+const COLOURS: [&str; 6] = [
+    "#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b",
+];
 const W: f64 = 640.0;
 const H: f64 = 400.0;
 const LEFT: f64 = 64.0;
@@ -30,7 +32,10 @@ pub fn smooth(points: &[(f64, f64)], k: usize) -> Vec<(f64, f64)> {
         .map(|i| {
             let lo = i.saturating_sub(k - 1);
             let w = &points[lo..=i];
-            (points[i].0, w.iter().map(|p| p.1).sum::<f64>() / w.len() as f64)
+            (
+                points[i].0,
+                w.iter().map(|p| p.1).sum::<f64>() / w.len() as f64,
+            )
         })
         .collect()
 }
@@ -109,7 +114,10 @@ pub fn chart_svg(title: &str, x_label: &str, y_label: &str, series: &[Series]) -
             if v.abs() >= 100.0 {
                 format!("{v:.0}")
             } else {
-                format!("{v:.3}").trim_end_matches('0').trim_end_matches('.').to_string()
+                format!("{v:.3}")
+                    .trim_end_matches('0')
+                    .trim_end_matches('.')
+                    .to_string()
             }
         };
         svg.element(
@@ -150,17 +158,30 @@ pub fn chart_svg(title: &str, x_label: &str, y_label: &str, series: &[Series]) -
             ("y", num(TOP + ph / 2.0)),
             ("text-anchor", "middle".into()),
             ("font-size", "12".into()),
-            ("transform", format!("rotate(-90 16 {})", num(TOP + ph / 2.0))),
+            (
+                "transform",
+                format!("rotate(-90 16 {})", num(TOP + ph / 2.0)),
+            ),
         ],
         Some(y_label),
     );
     for (i, s) in series.iter().enumerate() {
         let c = COLOURS[i % COLOURS.len()];
-        let pts: Vec<(f64, f64)> = s.points.iter().filter(|p| p.1.is_finite()).map(|&(x, y)| (sx(x), sy(y))).collect();
+        let pts: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .filter(|p| p.1.is_finite())
+            .map(|&(x, y)| (sx(x), sy(y)))
+            .collect();
         if pts.len() == 1 {
             svg.element(
                 "circle",
-                &[("cx", num(pts[0].0)), ("cy", num(pts[0].1)), ("r", "3".into()), ("fill", c.into())],
+                &[
+                    ("cx", num(pts[0].0)),
+                    ("cy", num(pts[0].1)),
+                    ("r", "3".into()),
+                    ("fill", c.into()),
+                ],
                 None,
             );
         } else {
@@ -190,7 +211,11 @@ pub fn chart_svg(title: &str, x_label: &str, y_label: &str, series: &[Series]) -
         );
         svg.element(
             "text",
-            &[("x", num(W - RIGHT + 38.0)), ("y", num(ly)), ("font-size", "11".into())],
+            &[
+                ("x", num(W - RIGHT + 38.0)),
+                ("y", num(ly)),
+                ("font-size", "11".into()),
+            ],
             Some(&s.name),
         );
     }
@@ -198,7 +223,13 @@ pub fn chart_svg(title: &str, x_label: &str, y_label: &str, series: &[Series]) -
 }
 
 /// Writes the chart to `path` (.png or .svg), atomically.
-pub fn save_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Series]) -> Result<()> {
+pub fn save_chart(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> Result<()> {
     let svg = chart_svg(title, x_label, y_label, series);
     let bytes = match Format::from_path(path)? {
         Format::Svg => svg.into_bytes(),

@@ -34,15 +34,32 @@ pub enum Error {
 
 impl Error {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), source }
+        Error::Io {
+            path: path.into(),
+            source,
+        }
     }
     pub fn json(path: impl Into<PathBuf>, source: serde_json::Error) -> Self {
-        Error::Json { path: path.into(), source }
+        Error::Json {
+            path: path.into(),
+            source,
+        }
     }
-    pub fn invalid(path: impl Into<PathBuf>, key: impl Into<String>, msg: impl Into<String>) -> Self {
-        Error::Invalid { path: path.into(), key: key.into(), msg: msg.into() }
+    pub fn invalid(
+        path: impl Into<PathBuf>,
+        key: impl Into<String>,
+        msg: impl Into<String>,
+    ) -> Self {
+        Error::Invalid {
+            path: path.into(),
+            key: key.into(),
+            msg: msg.into(),
+        }
     }
     pub fn not_found(what: &'static str, key: impl Into<String>) -> Self {
-        Error::NotFound { what, key: key.into() }
+        Error::NotFound {
+            what,
+            key: key.into(),
+        }
     }
 }

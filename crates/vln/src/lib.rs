@@ -5,10 +5,9 @@
 //! -> batches -> (network, elsewhere) -> actions -> trajectories -> metrics.
 
 pub mod annotations;
-pub mod batch;
 pub mod baselines;
+pub mod batch;
 pub mod check;
-pub mod tokenizer;
 pub mod env;
 pub mod error;
 pub mod expert;
@@ -19,6 +18,7 @@ pub mod loader;
 pub mod metrics;
 pub mod preds;
 pub mod synth;
+pub mod tokenizer;
 pub mod topo;
 
 pub use error::{Error, Result};

@@ -50,7 +50,12 @@ impl VisitSteps {
 }
 
 /// Panorama and map inputs for one step of a batch.
-pub fn step_inputs(data: &NavData, obs: &[Observation<'_>], visits: &[VisitSteps], max_step_id: usize) -> (PanoBatch, MapBatch) {
+pub fn step_inputs(
+    data: &NavData,
+    obs: &[Observation<'_>],
+    visits: &[VisitSteps],
+    max_step_id: usize,
+) -> (PanoBatch, MapBatch) {
     let b = obs.len();
     let f = data.feat_dim;
     let v = NUM_VIEWS;
@@ -80,7 +85,8 @@ pub fn step_inputs(data: &NavData, obs: &[Observation<'_>], visits: &[VisitSteps
         let scan = o.graph.scan();
         pano.feats.extend_from_slice(data.view_features(scan, o.vp));
         for a in view_angle_features(o.heading, o.elevation) {
-            pano.loc.extend_from_slice(&[a[0], a[1], a[2], a[3], 1.0, 1.0, 1.0]);
+            pano.loc
+                .extend_from_slice(&[a[0], a[1], a[2], a[3], 1.0, 1.0, 1.0]);
         }
         let tm = o.map;
         let n = tm.len();
@@ -121,16 +127,28 @@ pub fn step_inputs(data: &NavData, obs: &[Observation<'_>], visits: &[VisitSteps
             };
             map.node_ids[t] = m as i64;
             if !node.visited {
-                map.ghost_observers[t] = node.seen_from.iter().map(|&(n, view)| (n as i64, view)).collect();
+                map.ghost_observers[t] = node
+                    .seen_from
+                    .iter()
+                    .map(|&(n, view)| (n as i64, view))
+                    .collect();
             }
             map.pos[t * 7..t * 7 + 7].copy_from_slice(&pos[m]);
-            map.step_ids[t] = if node.visited { visits[r].get(m).min(max_step_id) as i64 } else { 0 };
+            map.step_ids[t] = if node.visited {
+                visits[r].get(m).min(max_step_id) as i64
+            } else {
+                0
+            };
         }
         let pd = tm.pair_distances();
         for i in 0..n {
             for j in 0..n {
                 let d = pd[i * n + j];
-                map.dist[(r * g + 1 + i) * g + 1 + j] = if d.is_finite() { d / MAX_DIST as f32 } else { 1.0 };
+                map.dist[(r * g + 1 + i) * g + 1 + j] = if d.is_finite() {
+                    d / MAX_DIST as f32
+                } else {
+                    1.0
+                };
             }
         }
     }

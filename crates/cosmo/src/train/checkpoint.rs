@@ -63,7 +63,10 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<(), CosmoError> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(err)?;
     }
-    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
     let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
     {
         use std::io::Write;
@@ -129,14 +132,19 @@ pub fn save<M: ModuleSnapshot>(
         format: FORMAT.into(),
         version: VERSION,
         model_config: cfg.clone(),
-        param_ids: param_ids(model).into_iter().map(|(id, _)| id.val()).collect(),
+        param_ids: param_ids(model)
+            .into_iter()
+            .map(|(id, _)| id.val())
+            .collect(),
         model: entry(&model_path, &mb),
         optimizer,
         state,
     };
     atomic_write(
         &manifest_path,
-        serde_json::to_string_pretty(&manifest).expect("manifest serialises").as_bytes(),
+        serde_json::to_string_pretty(&manifest)
+            .expect("manifest serialises")
+            .as_bytes(),
     )
 }
 
@@ -221,7 +229,11 @@ pub struct Loaded<M> {
 }
 
 /// Loads the navigation model of a checkpoint onto `device` (config from the manifest).
-pub fn load_nav(base: &Path, expect: Option<&NavModelConfig>, device: &Device) -> Result<NavModel, CosmoError> {
+pub fn load_nav(
+    base: &Path,
+    expect: Option<&NavModelConfig>,
+    device: &Device,
+) -> Result<NavModel, CosmoError> {
     let m = read_manifest(base)?;
     let model = m.model_config.init(device);
     Ok(load(base, expect, model, None)?.model)
@@ -239,17 +251,28 @@ pub fn load<M: ModuleSnapshot>(
 ) -> Result<Loaded<M>, CosmoError> {
     let manifest = read_manifest(base)?;
     let (manifest_path, _, _) = paths(base);
-    let dir = manifest_path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let dir = manifest_path
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default();
     let file = manifest_path.display().to_string();
     if let Some(want) = expect {
         if *want != manifest.model_config {
-            let (a, b) = (serde_json::to_value(want).unwrap(), serde_json::to_value(&manifest.model_config).unwrap());
+            let (a, b) = (
+                serde_json::to_value(want).unwrap(),
+                serde_json::to_value(&manifest.model_config).unwrap(),
+            );
             let diff: Vec<String> = a
                 .as_object()
                 .unwrap()
                 .iter()
                 .filter(|(k, v)| b.get(k.as_str()) != Some(v))
-                .map(|(k, v)| format!("{k} (run: {v}, checkpoint: {})", b.get(k.as_str()).cloned().unwrap_or_default()))
+                .map(|(k, v)| {
+                    format!(
+                        "{k} (run: {v}, checkpoint: {})",
+                        b.get(k.as_str()).cloned().unwrap_or_default()
+                    )
+                })
                 .collect();
             return Err(CosmoError::Config {
                 file,
@@ -268,7 +291,10 @@ pub fn load<M: ModuleSnapshot>(
     if !res.errors.is_empty() || !res.missing.is_empty() {
         return Err(CosmoError::Load {
             file: model_file,
-            detail: format!("weights do not fit the model: missing {:?}, errors {:?}", res.missing, res.errors),
+            detail: format!(
+                "weights do not fit the model: missing {:?}, errors {:?}",
+                res.missing, res.errors
+            ),
         });
     }
     if manifest.param_ids.len() != param_ids(&model).len() {
@@ -286,12 +312,19 @@ pub fn load<M: ModuleSnapshot>(
         (Some(o), Some(entry)) => {
             let ob = read_checked(&dir, entry, "optimizer state")?;
             let path = dir.join(&entry.name).display().to_string();
-            Some(o.from_bytes(burn::tensor::Bytes::from_bytes_vec(ob)).map_err(|e| CosmoError::Load {
-                file: path,
-                detail: format!("unreadable optimizer state: {e:?}"),
-            })?)
+            Some(
+                o.from_bytes(burn::tensor::Bytes::from_bytes_vec(ob))
+                    .map_err(|e| CosmoError::Load {
+                        file: path,
+                        detail: format!("unreadable optimizer state: {e:?}"),
+                    })?,
+            )
         }
         (o, _) => o,
     };
-    Ok(Loaded { model, optimizer, manifest })
+    Ok(Loaded {
+        model,
+        optimizer,
+        manifest,
+    })
 }

@@ -51,9 +51,16 @@ impl NavData {
         let conn_dir = dir.join("connectivity");
         for (h, house) in world.houses.iter().enumerate() {
             let text = synth::write::connectivity_json(world, h).to_string();
-            atomic_write(&conn_dir.join(format!("{}_connectivity.json", house.scan)), text.as_bytes())?;
+            atomic_write(
+                &conn_dir.join(format!("{}_connectivity.json", house.scan)),
+                text.as_bytes(),
+            )?;
         }
-        let vocab = WordVocab::build(world.r2r_split(Split::Train).flat_map(|it| it.instructions.iter().map(String::as_str)));
+        let vocab = WordVocab::build(
+            world
+                .r2r_split(Split::Train)
+                .flat_map(|it| it.instructions.iter().map(String::as_str)),
+        );
         // DUET's preprocessed layout: the token ids ride along as `instr_encodings`.
         for sp in synth::SPLITS {
             let mut v = synth::write::r2r_json(world, sp);
@@ -66,9 +73,17 @@ impl NavData {
                     .collect();
                 item["instr_encodings"] = serde_json::json!(enc);
             }
-            atomic_write(&dir.join("R2R").join(format!("R2R_{}.json", sp.name())), v.to_string().as_bytes())?;
+            atomic_write(
+                &dir.join("R2R").join(format!("R2R_{}.json", sp.name())),
+                v.to_string().as_bytes(),
+            )?;
         }
-        atomic_write(&dir.join("synth.json"), synth::write::config_json(&world.config).to_string().as_bytes())?;
+        atomic_write(
+            &dir.join("synth.json"),
+            synth::write::config_json(&world.config)
+                .to_string()
+                .as_bytes(),
+        )?;
         let conn = Connectivity::new(&conn_dir).map_err(vln_err)?;
         let mut graphs = HashMap::new();
         for house in &world.houses {
@@ -102,7 +117,9 @@ impl NavData {
                 let per_vp = (0..house.n())
                     .map(|vp| {
                         let all = world.view_features(h, vp);
-                        all.chunks(rows).flat_map(|r| r[..f].iter().copied()).collect()
+                        all.chunks(rows)
+                            .flat_map(|r| r[..f].iter().copied())
+                            .collect()
                     })
                     .collect();
                 (house.scan.clone(), per_vp)
@@ -119,11 +136,17 @@ impl NavData {
     }
 
     pub fn split(&self, name: &str) -> Result<&[NavItem], CosmoError> {
-        self.splits.get(name).map(Vec::as_slice).ok_or_else(|| CosmoError::Config {
-            file: "<data>".into(),
-            key: "split".into(),
-            detail: format!("unknown split `{name}` (have {:?})", self.splits.keys().collect::<Vec<_>>()),
-        })
+        self.splits
+            .get(name)
+            .map(Vec::as_slice)
+            .ok_or_else(|| CosmoError::Config {
+                file: "<data>".into(),
+                key: "split".into(),
+                detail: format!(
+                    "unknown split `{name}` (have {:?})",
+                    self.splits.keys().collect::<Vec<_>>()
+                ),
+            })
     }
 
     /// 36 x feat_dim features of a viewpoint.

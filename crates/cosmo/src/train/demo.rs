@@ -102,11 +102,21 @@ impl DemoReport {
     pub fn table(&self) -> String {
         let mut t = format!("val_unseen ({} episodes in unseen houses)\n", self.episodes);
         t += "| agent | SR | SPL | OSR | NE (m) |\n|---|---:|---:|---:|---:|\n";
-        let mut rows: Vec<(String, &Row)> = vec![("COSMO".into(), &self.cosmo.row), ("DUET".into(), &self.duet.row)];
+        let mut rows: Vec<(String, &Row)> = vec![
+            ("COSMO".into(), &self.cosmo.row),
+            ("DUET".into(), &self.duet.row),
+        ];
         rows.extend(self.baselines.iter().map(|r| (r.name.clone(), r)));
-        rows.extend(self.oracle.iter().map(|r| (format!("{} (upper bound)", r.name), r)));
+        rows.extend(
+            self.oracle
+                .iter()
+                .map(|r| (format!("{} (upper bound)", r.name), r)),
+        );
         for (name, r) in rows {
-            t += &format!("| {name} | {:.1} | {:.1} | {:.1} | {:.2} |\n", r.sr, r.spl, r.osr, r.ne);
+            t += &format!(
+                "| {name} | {:.1} | {:.1} | {:.1} | {:.2} |\n",
+                r.sr, r.spl, r.osr, r.ne
+            );
         }
         t
     }
@@ -132,7 +142,13 @@ fn param_count<M: Module>(m: &M) -> usize {
     m.num_params()
 }
 
-fn run_agent(name: &str, cfg: &RunConfig, data: &super::data::NavData, world_dir: &Path, quiet: bool) -> Result<AgentRun, CosmoError> {
+fn run_agent(
+    name: &str,
+    cfg: &RunConfig,
+    data: &super::data::NavData,
+    world_dir: &Path,
+    quiet: bool,
+) -> Result<AgentRun, CosmoError> {
     let outcome = train(
         cfg,
         data,
@@ -144,12 +160,24 @@ fn run_agent(name: &str, cfg: &RunConfig, data: &super::data::NavData, world_dir
         },
     )?;
     let valid = outcome.model.valid();
-    let r = evaluate(&valid, data, "val_unseen", 32, 0, cfg.finetune.max_actions, &Device::default())?;
+    let r = evaluate(
+        &valid,
+        data,
+        "val_unseen",
+        32,
+        0,
+        cfg.finetune.max_actions,
+        &Device::default(),
+    )?;
     // Score the official-format predictions with the file-level evaluator.
     let preds_path = cfg.run.out_dir.join("val_unseen_predictions.json");
     vln::preds::write_official(&preds_path, &r.predictions).map_err(vln_err)?;
     let preds = vln::preds::read_predictions(&preds_path).map_err(vln_err)?;
-    let gt = GroundTruth::load(GtTask::R2r, &world_dir.join("R2R").join("R2R_val_unseen.json")).map_err(vln_err)?;
+    let gt = GroundTruth::load(
+        GtTask::R2r,
+        &world_dir.join("R2R").join("R2R_val_unseen.json"),
+    )
+    .map_err(vln_err)?;
     let conn = Connectivity::new(world_dir.join("connectivity")).map_err(vln_err)?;
     let report = score_predictions(&gt, &conn, None, &preds).map_err(vln_err)?;
     let row = Row::from_means(name, &report.means_json());
@@ -164,10 +192,23 @@ fn run_agent(name: &str, cfg: &RunConfig, data: &super::data::NavData, world_dir
 
 pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, CosmoError> {
     let started = Instant::now();
-    let cosmo_cfg = load_config(COSMO_TOML, "configs/run_demo_cosmo.toml", &opts.out_dir, opts.quick)?;
-    let duet_cfg = load_config(DUET_TOML, "configs/run_demo_duet.toml", &opts.out_dir, opts.quick)?;
+    let cosmo_cfg = load_config(
+        COSMO_TOML,
+        "configs/run_demo_cosmo.toml",
+        &opts.out_dir,
+        opts.quick,
+    )?;
+    let duet_cfg = load_config(
+        DUET_TOML,
+        "configs/run_demo_duet.toml",
+        &opts.out_dir,
+        opts.quick,
+    )?;
     if !opts.quiet {
-        eprintln!("demo: generating a synthetic world ({} houses)", cosmo_cfg.data.synth.houses);
+        eprintln!(
+            "demo: generating a synthetic world ({} houses)",
+            cosmo_cfg.data.synth.houses
+        );
     }
     let (cosmo_cfg, data) = prepare(&cosmo_cfg)?;
     let world_dir = cosmo_cfg.run.out_dir.join("world");
@@ -184,11 +225,17 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, CosmoError> {
     }
     let cosmo = run_agent("cosmo", &cosmo_cfg, &data, &world_dir, opts.quiet)?;
     if !opts.quiet {
-        eprintln!("demo: COSMO val_unseen SR {:.1} SPL {:.1}; training DUET", cosmo.row.sr, cosmo.row.spl);
+        eprintln!(
+            "demo: COSMO val_unseen SR {:.1} SPL {:.1}; training DUET",
+            cosmo.row.sr, cosmo.row.spl
+        );
     }
     let duet = run_agent("duet", &duet_cfg, &data, &world_dir, opts.quiet)?;
     if !opts.quiet {
-        eprintln!("demo: DUET val_unseen SR {:.1} SPL {:.1}; running baselines", duet.row.sr, duet.row.spl);
+        eprintln!(
+            "demo: DUET val_unseen SR {:.1} SPL {:.1}; running baselines",
+            duet.row.sr, duet.row.spl
+        );
     }
     let mut baselines = Vec::new();
     for p in [Policy::Random, Policy::Forward, Policy::ShortestToRandom] {

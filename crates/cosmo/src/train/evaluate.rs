@@ -55,13 +55,24 @@ pub fn evaluate(
     device: &Device,
 ) -> Result<EvalResult, CosmoError> {
     let items = data.split(split)?;
-    let items: Vec<&NavItem> = items.iter().take(if limit == 0 { usize::MAX } else { limit }).collect();
+    let items: Vec<&NavItem> = items
+        .iter()
+        .take(if limit == 0 { usize::MAX } else { limit })
+        .collect();
     let started = Instant::now();
     let mut scores: Vec<R2rScores> = Vec::with_capacity(items.len());
     let mut predictions = Vec::with_capacity(items.len());
     let mut rng = Rng::new(0);
     for chunk in items.chunks(batch.max(1)) {
-        let out = rollout(model, data, chunk, Feedback::Greedy, max_actions, &mut rng, device)?;
+        let out = rollout(
+            model,
+            data,
+            chunk,
+            Feedback::Greedy,
+            max_actions,
+            &mut rng,
+            device,
+        )?;
         for (ep, item) in out.env.episodes().iter().zip(chunk) {
             let g = &data.graphs[&item.scan];
             scores.push(r2r_item(g, &flatten(ep.trajectory()), &item.path));

@@ -47,7 +47,11 @@ impl JsonlLog {
             }
             super::checkpoint::atomic_write(path, text.as_bytes())?;
         }
-        let file = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(err)?;
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(err)?;
         Ok(JsonlLog {
             path: path.to_path_buf(),
             file: Some(file),
@@ -97,11 +101,14 @@ impl Progress {
     pub fn new(label: &str, start: u64, total: u64, quiet: bool) -> Self {
         let tty = std::io::stderr().is_terminal();
         let bar = (!quiet && tty).then(|| {
-            let b = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr_with_hz(4));
+            let b =
+                ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr_with_hz(4));
             b.set_style(
-                ProgressStyle::with_template("{prefix:>10} [{bar:30}] {pos}/{len} {msg} ({per_sec}, ETA {eta})")
-                    .expect("valid template")
-                    .progress_chars("=> "),
+                ProgressStyle::with_template(
+                    "{prefix:>10} [{bar:30}] {pos}/{len} {msg} ({per_sec}, ETA {eta})",
+                )
+                .expect("valid template")
+                .progress_chars("=> "),
             );
             b.set_prefix(label.to_string());
             b.set_position(start);
@@ -124,7 +131,9 @@ impl Progress {
         if let Some(b) = &self.bar {
             b.set_position(step);
             b.set_message(msg.to_string());
-        } else if !self.quiet && (self.last_plain.elapsed() >= Duration::from_secs(5) || step == self.total) {
+        } else if !self.quiet
+            && (self.last_plain.elapsed() >= Duration::from_secs(5) || step == self.total)
+        {
             self.last_plain = Instant::now();
             let rate = self.rate(step);
             let eta = if rate > 0.0 {
@@ -132,7 +141,10 @@ impl Progress {
             } else {
                 0.0
             };
-            eprintln!("{:>10} {step}/{} {msg} ({rate:.2} steps/s, ETA {eta:.0}s)", self.label, self.total);
+            eprintln!(
+                "{:>10} {step}/{} {msg} ({rate:.2} steps/s, ETA {eta:.0}s)",
+                self.label, self.total
+            );
         }
     }
 
@@ -189,7 +201,11 @@ pub fn curves(records: &[Value]) -> Curves {
             for (split, m) in r.as_object().into_iter().flatten() {
                 for metric in ["sr", "spl"] {
                     if let Some(v) = m.get(metric).and_then(Value::as_f64) {
-                        push(&mut validation, format!("{split} {}", metric.to_uppercase()), (step, v));
+                        push(
+                            &mut validation,
+                            format!("{split} {}", metric.to_uppercase()),
+                            (step, v),
+                        );
                     }
                 }
             }

@@ -84,8 +84,14 @@ pub fn check_tasks(cfg: &PretrainSection, file: &str) -> Result<(), CosmoError> 
 /// BERT masking: 15% of the word tokens (at least one), of which 80% become
 /// [MASK], 10% a random word, 10% stay; returns (inputs, labels or -1).
 pub fn mask_tokens(tokens: &[u32], vocab: usize, rng: &mut Rng) -> (Vec<u32>, Vec<i64>) {
-    let words: Vec<usize> = (0..tokens.len()).filter(|&i| ![CLS, SEP, PAD].contains(&tokens[i])).collect();
-    let mut chosen: Vec<usize> = words.iter().copied().filter(|_| rng.uniform() < 0.15).collect();
+    let words: Vec<usize> = (0..tokens.len())
+        .filter(|&i| ![CLS, SEP, PAD].contains(&tokens[i]))
+        .collect();
+    let mut chosen: Vec<usize> = words
+        .iter()
+        .copied()
+        .filter(|_| rng.uniform() < 0.15)
+        .collect();
     if chosen.is_empty() && !words.is_empty() {
         chosen.push(words[rng.below(words.len())]);
     }
@@ -104,14 +110,26 @@ pub fn mask_tokens(tokens: &[u32], vocab: usize, rng: &mut Rng) -> (Vec<u32>, Ve
 }
 
 /// MLM loss of a batch: mean cross-entropy over the masked positions.
-pub fn mlm_loss(model: &PretrainModel, items: &[&NavItem], vocab: usize, rng: &mut Rng, device: &Device) -> Tensor<1> {
-    let masked: Vec<(Vec<u32>, Vec<i64>)> = items.iter().map(|it| mask_tokens(&it.tokens, vocab, rng)).collect();
+pub fn mlm_loss(
+    model: &PretrainModel,
+    items: &[&NavItem],
+    vocab: usize,
+    rng: &mut Rng,
+    device: &Device,
+) -> Tensor<1> {
+    let masked: Vec<(Vec<u32>, Vec<i64>)> = items
+        .iter()
+        .map(|it| mask_tokens(&it.tokens, vocab, rng))
+        .collect();
     let inputs: Vec<&[u32]> = masked.iter().map(|(i, _)| i.as_slice()).collect();
     let text = text_batch(&inputs);
     let (b, l) = (text.batch, text.len);
     let mut labels = vec![0i64; b * l];
     let mut weights = vec![0f32; b * l];
-    let n: usize = masked.iter().map(|(_, lab)| lab.iter().filter(|x| **x >= 0).count()).sum();
+    let n: usize = masked
+        .iter()
+        .map(|(_, lab)| lab.iter().filter(|x| **x >= 0).count())
+        .sum();
     for (r, (_, lab)) in masked.iter().enumerate() {
         for (k, &y) in lab.iter().enumerate() {
             if y >= 0 {
@@ -120,11 +138,14 @@ pub fn mlm_loss(model: &PretrainModel, items: &[&NavItem], vocab: usize, rng: &m
             }
         }
     }
-    let ids = Tensor::<1, Int>::from_data(TensorData::new(text.ids.clone(), [b * l]), device).reshape([b, l]);
-    let mask = Tensor::<1, Bool>::from_data(TensorData::new(text.mask.clone(), [b * l]), device).reshape([b, l]);
+    let ids = Tensor::<1, Int>::from_data(TensorData::new(text.ids.clone(), [b * l]), device)
+        .reshape([b, l]);
+    let mask = Tensor::<1, Bool>::from_data(TensorData::new(text.mask.clone(), [b * l]), device)
+        .reshape([b, l]);
     let enc = model.nav.text.forward(ids, &mask);
     let logits = ops::linear(&model.mlm, enc).reshape([b * l, vocab]);
-    let y = Tensor::<1, Int>::from_data(TensorData::new(labels, [b * l]), device).reshape([b * l, 1]);
+    let y =
+        Tensor::<1, Int>::from_data(TensorData::new(labels, [b * l]), device).reshape([b * l, 1]);
     let w = Tensor::<1>::from_data(TensorData::new(weights, [b * l]), device);
     (log_softmax(logits, 1).gather(1, y).reshape([b * l]).neg() * w).sum()
 }
@@ -139,7 +160,18 @@ pub fn sap_loss(
     rng: &mut Rng,
     device: &Device,
 ) -> Result<(Tensor<1>, f64), CosmoError> {
-    let r = rollout(&model.nav, data, items, Feedback::Teacher, max_actions, rng, device)?;
+    let r = rollout(
+        &model.nav,
+        data,
+        items,
+        Feedback::Teacher,
+        max_actions,
+        rng,
+        device,
+    )?;
     let acc = r.agree as f64 / r.decisions.max(1) as f64;
-    Ok((r.loss.unwrap_or_else(|| Tensor::<1>::zeros([1], device)), acc))
+    Ok((
+        r.loss.unwrap_or_else(|| Tensor::<1>::zeros([1], device)),
+        acc,
+    ))
 }

@@ -35,7 +35,10 @@ impl Rng {
 
     /// The stream for (seed, purpose, index).
     pub fn stream(seed: u64, purpose: u64, index: u64) -> Self {
-        Rng::new(mix(mix(seed).wrapping_add(purpose.wrapping_mul(0xD6E8_FEB8_6659_FD93))).wrapping_add(index))
+        Rng::new(
+            mix(mix(seed).wrapping_add(purpose.wrapping_mul(0xD6E8_FEB8_6659_FD93)))
+                .wrapping_add(index),
+        )
     }
 
     pub fn next_u64(&mut self) -> u64 {

@@ -82,8 +82,19 @@ pub fn rollout(
         };
         let out = model.step(&mut state, &pano, &map)?;
         let g = map.tokens;
-        let scores: Vec<f32> = out.fused.clone().into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 scores");
-        let valid: Vec<bool> = out.fused_mask.clone().into_data().try_to_vec::<bool>().expect("bool mask");
+        let scores: Vec<f32> = out
+            .fused
+            .clone()
+            .into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .expect("f32 scores");
+        let valid: Vec<bool> = out
+            .fused_mask
+            .clone()
+            .into_data()
+            .try_to_vec::<bool>()
+            .expect("bool mask");
         let experts = if feedback == Feedback::Greedy {
             vec![Action::Stop; b]
         } else {
@@ -93,13 +104,29 @@ pub fn rollout(
         for r in 0..b {
             let row = &scores[r * g..(r + 1) * g];
             let ok = &valid[r * g..(r + 1) * g];
-            let argmax = (0..g).filter(|&k| ok[k]).max_by(|&i, &j| row[i].total_cmp(&row[j])).unwrap_or(0);
+            let argmax = (0..g)
+                .filter(|&k| ok[k])
+                .max_by(|&i, &j| row[i].total_cmp(&row[j]))
+                .unwrap_or(0);
             let chosen = match feedback {
                 Feedback::Teacher => token_of(experts[r]),
                 Feedback::Greedy => argmax,
                 Feedback::Sample => {
-                    let m = row.iter().zip(ok).filter(|(_, o)| **o).map(|(s, _)| *s).fold(f32::NEG_INFINITY, f32::max);
-                    let w: Vec<f64> = (0..g).map(|k| if ok[k] { ((row[k] - m) as f64).exp() } else { 0.0 }).collect();
+                    let m = row
+                        .iter()
+                        .zip(ok)
+                        .filter(|(_, o)| **o)
+                        .map(|(s, _)| *s)
+                        .fold(f32::NEG_INFINITY, f32::max);
+                    let w: Vec<f64> = (0..g)
+                        .map(|k| {
+                            if ok[k] {
+                                ((row[k] - m) as f64).exp()
+                            } else {
+                                0.0
+                            }
+                        })
+                        .collect();
                     rng.weighted(&w)
                 }
             };
@@ -113,8 +140,12 @@ pub fn rollout(
             let n_active = active.iter().filter(|a| **a).count();
             if n_active > 0 {
                 let targets: Vec<i64> = experts.iter().map(|a| token_of(*a) as i64).collect();
-                let weights: Vec<f32> = active.iter().map(|a| if *a { 1.0 / n_active as f32 } else { 0.0 }).collect();
-                let tgt = Tensor::<1, Int>::from_data(TensorData::new(targets, [b]), device).reshape([b, 1]);
+                let weights: Vec<f32> = active
+                    .iter()
+                    .map(|a| if *a { 1.0 / n_active as f32 } else { 0.0 })
+                    .collect();
+                let tgt = Tensor::<1, Int>::from_data(TensorData::new(targets, [b]), device)
+                    .reshape([b, 1]);
                 let w = Tensor::<1>::from_data(TensorData::new(weights, [b]), device);
                 let nll = log_softmax(out.fused, 1).gather(1, tgt).reshape([b]).neg();
                 let step_loss = (nll * w).sum();
@@ -126,5 +157,10 @@ pub fn rollout(
         }
         env.step(&actions).map_err(vln_err)?;
     }
-    Ok(Rollout { loss, env, decisions, agree })
+    Ok(Rollout {
+        loss,
+        env,
+        decisions,
+        agree,
+    })
 }

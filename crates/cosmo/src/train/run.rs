@@ -40,7 +40,11 @@ pub fn prepare(cfg: &RunConfig) -> Result<(RunConfig, NavData), CosmoError> {
         });
     }
     let world = synth::generate(&cfg.data.synth.to_synth());
-    let data = NavData::from_synth(&world, &cfg.run.out_dir.join("world"), cfg.data.max_instr_len)?;
+    let data = NavData::from_synth(
+        &world,
+        &cfg.run.out_dir.join("world"),
+        cfg.data.max_instr_len,
+    )?;
     let mut eff = cfg.clone();
     eff.model.vocab = data.vocab.len();
     Ok((eff, data))
@@ -69,12 +73,22 @@ fn train_device() -> Device {
 }
 
 /// Pretraining; returns the navigation model (heads dropped).
-pub fn pretrain(cfg: &RunConfig, data: &NavData, opts: &RunOptions, log: &mut JsonlLog) -> Result<(NavModel, PhaseSummary), CosmoError> {
+pub fn pretrain(
+    cfg: &RunConfig,
+    data: &NavData,
+    opts: &RunOptions,
+    log: &mut JsonlLog,
+) -> Result<(NavModel, PhaseSummary), CosmoError> {
     let p = &cfg.pretrain;
     check_tasks(p, "<run config>")?;
     let device = train_device();
     device.seed(Rng::stream(cfg.run.seed, purpose::INIT, 0).next_u64());
-    let model = PretrainModel::new(cfg.model.init(&device), cfg.model.hidden, cfg.model.vocab, &device);
+    let model = PretrainModel::new(
+        cfg.model.init(&device),
+        cfg.model.hidden,
+        cfg.model.vocab,
+        &device,
+    );
     let train = data.split("train")?;
     let mut order = DataOrder::new(cfg.run.seed, train.len());
     let spec = PhaseSpec {
@@ -98,7 +112,11 @@ pub fn pretrain(cfg: &RunConfig, data: &NavData, opts: &RunOptions, log: &mut Js
         opts.resume,
         log,
         |m: &PretrainModel, step, rng| {
-            let items: Vec<&NavItem> = order.batch(step, p.batch).into_iter().map(|i| &train[i]).collect();
+            let items: Vec<&NavItem> = order
+                .batch(step, p.batch)
+                .into_iter()
+                .map(|i| &train[i])
+                .collect();
             let task = draw_task(p, &mut Rng::stream(cfg.run.seed, purpose::TASK, step));
             let mut info = StepInfo {
                 samples: items.len(),
@@ -165,18 +183,44 @@ pub fn finetune(
         opts.resume,
         log,
         |m: &NavModel, step, rng| {
-            let items: Vec<&NavItem> = order.batch(step, f.batch).into_iter().map(|i| &train[i]).collect();
-            let tf = rollout(m, data, &items, Feedback::Teacher, f.max_actions, rng, &device)?;
-            let sp = rollout(m, data, &items, Feedback::Sample, f.max_actions, rng, &device)?;
+            let items: Vec<&NavItem> = order
+                .batch(step, f.batch)
+                .into_iter()
+                .map(|i| &train[i])
+                .collect();
+            let tf = rollout(
+                m,
+                data,
+                &items,
+                Feedback::Teacher,
+                f.max_actions,
+                rng,
+                &device,
+            )?;
+            let sp = rollout(
+                m,
+                data,
+                &items,
+                Feedback::Sample,
+                f.max_actions,
+                rng,
+                &device,
+            )?;
             let zero = || Tensor::<1>::zeros([1], &device);
-            let loss = tf.loss.unwrap_or_else(zero) * f.teacher_weight + sp.loss.unwrap_or_else(zero) * f.sample_weight;
+            let loss = tf.loss.unwrap_or_else(zero) * f.teacher_weight
+                + sp.loss.unwrap_or_else(zero) * f.sample_weight;
             let mut info = StepInfo {
                 samples: 2 * items.len(),
                 fields: Map::new(),
             };
-            info.fields.insert("tf_acc".into(), json!(tf.agree as f64 / tf.decisions.max(1) as f64));
-            info.fields
-                .insert("sample_acc".into(), json!(sp.agree as f64 / sp.decisions.max(1) as f64));
+            info.fields.insert(
+                "tf_acc".into(),
+                json!(tf.agree as f64 / tf.decisions.max(1) as f64),
+            );
+            info.fields.insert(
+                "sample_acc".into(),
+                json!(sp.agree as f64 / sp.decisions.max(1) as f64),
+            );
             Ok((loss, info))
         },
         |m: &NavModel, step, extra: &mut Value, progress| {
@@ -184,7 +228,15 @@ pub fn finetune(
             let mut fields = Map::new();
             let mut results = Vec::new();
             for split in &f.eval_splits {
-                let r = evaluate(&valid, data, split, 32, f.eval_limit, f.max_actions, &eval_device)?;
+                let r = evaluate(
+                    &valid,
+                    data,
+                    split,
+                    32,
+                    f.eval_limit,
+                    f.max_actions,
+                    &eval_device,
+                )?;
                 progress.println(&format!(
                     "  step {step} {split}: SR {:.1} SPL {:.1} OSR {:.1} NE {:.2} ({:.1} episodes/s)",
                     r.means.sr,
@@ -197,7 +249,10 @@ pub fn finetune(
                 results.push(r);
             }
             if let Some(first) = results.first() {
-                let best = extra.get("best_score").and_then(Value::as_f64).unwrap_or(f64::NEG_INFINITY);
+                let best = extra
+                    .get("best_score")
+                    .and_then(Value::as_f64)
+                    .unwrap_or(f64::NEG_INFINITY);
                 if first.score() > best {
                     *extra = json!({"best_score": first.score(), "best_step": step, "split": first.split});
                     if !opts.no_checkpoints {
@@ -265,7 +320,11 @@ fn resume_log(path: &Path, out: &Path) -> Result<JsonlLog, CosmoError> {
 }
 
 /// Pretraining alone (`cosmo pretrain`): writes `pretrain_last.*` and the log.
-pub fn pretrain_run(cfg: &RunConfig, data: &NavData, opts: &RunOptions) -> Result<(NavModel, PhaseSummary, PathBuf), CosmoError> {
+pub fn pretrain_run(
+    cfg: &RunConfig,
+    data: &NavData,
+    opts: &RunOptions,
+) -> Result<(NavModel, PhaseSummary, PathBuf), CosmoError> {
     let out = &cfg.run.out_dir;
     atomic_write(&out.join("config.toml"), cfg.to_toml().as_bytes())?;
     let log_path = out.join("log.jsonl");
@@ -280,8 +339,21 @@ pub fn pretrain_run(cfg: &RunConfig, data: &NavData, opts: &RunOptions) -> Resul
 }
 
 /// Loads a fine-tuned checkpoint and evaluates it greedily on `split`.
-pub fn eval_checkpoint(cfg: &RunConfig, data: &NavData, checkpoint: &Path, split: &str) -> Result<EvalResult, CosmoError> {
+pub fn eval_checkpoint(
+    cfg: &RunConfig,
+    data: &NavData,
+    checkpoint: &Path,
+    split: &str,
+) -> Result<EvalResult, CosmoError> {
     let device = Device::default();
     let model = super::checkpoint::load_nav(checkpoint, Some(&cfg.model), &device)?;
-    evaluate(&model, data, split, 32, 0, cfg.finetune.max_actions, &device)
+    evaluate(
+        &model,
+        data,
+        split,
+        32,
+        0,
+        cfg.finetune.max_actions,
+        &device,
+    )
 }

@@ -233,21 +233,34 @@ impl RunConfig {
         };
         let root: toml::Table = toml::from_str(text).map_err(|e| err("", e.to_string()))?;
         if let Some(k) = root.keys().find(|k| !SECTIONS.contains(&k.as_str())) {
-            return Err(err(k, format!("unknown section (expected one of {SECTIONS:?})")));
+            return Err(err(
+                k,
+                format!("unknown section (expected one of {SECTIONS:?})"),
+            ));
         }
-        fn section<T: for<'de> Deserialize<'de> + Default>(root: &toml::Table, name: &str, file: &str) -> Result<T, CosmoError> {
+        fn section<T: for<'de> Deserialize<'de> + Default>(
+            root: &toml::Table,
+            name: &str,
+            file: &str,
+        ) -> Result<T, CosmoError> {
             match root.get(name) {
                 None => Ok(T::default()),
-                Some(v) => v.clone().try_into().map_err(|e: toml::de::Error| CosmoError::Config {
-                    file: file.to_string(),
-                    key: name.to_string(),
-                    detail: e.message().to_string(),
-                }),
+                Some(v) => v
+                    .clone()
+                    .try_into()
+                    .map_err(|e: toml::de::Error| CosmoError::Config {
+                        file: file.to_string(),
+                        key: name.to_string(),
+                        detail: e.message().to_string(),
+                    }),
             }
         }
         let model = match root.get("model") {
             None => NavModelConfig::cosmo(),
-            Some(toml::Value::Table(t)) => NavModelConfig::from_toml_str(&toml::to_string(t).map_err(|e| err("model", e.to_string()))?, file)?,
+            Some(toml::Value::Table(t)) => NavModelConfig::from_toml_str(
+                &toml::to_string(t).map_err(|e| err("model", e.to_string()))?,
+                file,
+            )?,
             Some(_) => return Err(err("model", "expected a table".into())),
         };
         let cfg = RunConfig {
@@ -266,38 +279,62 @@ impl RunConfig {
         if !["synthetic", "files"].contains(&self.data.source.as_str()) {
             return Err((
                 "data.source",
-                format!("expected \"synthetic\" or \"files\", got \"{}\"", self.data.source),
+                format!(
+                    "expected \"synthetic\" or \"files\", got \"{}\"",
+                    self.data.source
+                ),
             ));
         }
         if self.data.source == "files" && self.data.dir.is_none() {
-            return Err(("data.dir", "a dataset folder is required when data.source = \"files\"".into()));
+            return Err((
+                "data.dir",
+                "a dataset folder is required when data.source = \"files\"".into(),
+            ));
         }
         if self.data.source == "synthetic" && self.data.synth.feature_dim != self.model.feat_dim {
             return Err((
                 "model.feat_dim",
-                format!("expected data.synth.feature_dim = {}", self.data.synth.feature_dim),
+                format!(
+                    "expected data.synth.feature_dim = {}",
+                    self.data.synth.feature_dim
+                ),
             ));
         }
         if self.data.max_instr_len < 3 || self.data.max_instr_len > self.model.max_positions {
             return Err((
                 "data.max_instr_len",
-                format!("expected 3..={} (the model's max_positions)", self.model.max_positions),
+                format!(
+                    "expected 3..={} (the model's max_positions)",
+                    self.model.max_positions
+                ),
             ));
         }
-        for (k, b) in [("pretrain.batch", self.pretrain.batch), ("finetune.batch", self.finetune.batch)] {
+        for (k, b) in [
+            ("pretrain.batch", self.pretrain.batch),
+            ("finetune.batch", self.finetune.batch),
+        ] {
             if b == 0 {
                 return Err((k, "expected at least 1".into()));
             }
         }
         let p = &self.pretrain;
         if p.steps > 0 && [p.mlm, p.mrc, p.sap, p.og].iter().all(|w| *w <= 0.0) {
-            return Err(("pretrain", "at least one of mlm, mrc, sap, og needs a positive ratio".into()));
+            return Err((
+                "pretrain",
+                "at least one of mlm, mrc, sap, og needs a positive ratio".into(),
+            ));
         }
-        if [p.mlm, p.mrc, p.sap, p.og].iter().any(|w| *w < 0.0 || !w.is_finite()) {
+        if [p.mlm, p.mrc, p.sap, p.og]
+            .iter()
+            .any(|w| *w < 0.0 || !w.is_finite())
+        {
             return Err(("pretrain", "mix ratios must be finite and >= 0".into()));
         }
         if p.og > 0.0 && !self.model.og_head {
-            return Err(("pretrain.og", "the OG task needs model.og_head = true".into()));
+            return Err((
+                "pretrain.og",
+                "the OG task needs model.og_head = true".into(),
+            ));
         }
         if self.finetune.max_actions == 0 {
             return Err(("finetune.max_actions", "expected at least 1".into()));

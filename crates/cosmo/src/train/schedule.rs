@@ -20,7 +20,10 @@ pub fn lr_at(o: &OptimSection, step: u64, total: u64) -> f64 {
 }
 
 pub fn adamw(o: &OptimSection) -> ModuleOptimizer {
-    AdamWConfig::new().with_weight_decay(o.weight_decay as f32).with_epsilon(1e-6).init()
+    AdamWConfig::new()
+        .with_weight_decay(o.weight_decay as f32)
+        .with_epsilon(1e-6)
+        .init()
 }
 
 /// Ids of the float parameters in visiting order.
@@ -37,7 +40,8 @@ pub fn param_ids<M: Module>(m: &M) -> Vec<(ParamId, usize)> {
 }
 
 fn norm_sq_of<const D: usize>(g: &GradientsParams, id: ParamId) -> Option<f64> {
-    g.get::<D>(id).map(|t| t.square().sum().into_scalar::<f32>() as f64)
+    g.get::<D>(id)
+        .map(|t| t.square().sum().into_scalar::<f32>() as f64)
 }
 
 fn scale<const D: usize>(g: &mut GradientsParams, id: ParamId, f: f64) {

@@ -102,10 +102,13 @@ where
     if let (true, Some(base)) = (resume, &spec.checkpoint) {
         if checkpoint::paths(base).0.exists() {
             let loaded = checkpoint::load(base, Some(spec.model_config), model, Some(optim))?;
-            let st: TrainerState = serde_json::from_value(loaded.manifest.state.clone()).map_err(|e| CosmoError::Load {
-                file: checkpoint::paths(base).0.display().to_string(),
-                detail: format!("malformed trainer state: {e}"),
-            })?;
+            let st: TrainerState =
+                serde_json::from_value(loaded.manifest.state.clone()).map_err(|e| {
+                    CosmoError::Load {
+                        file: checkpoint::paths(base).0.display().to_string(),
+                        detail: format!("malformed trainer state: {e}"),
+                    }
+                })?;
             if st.phase != spec.phase {
                 return Err(CosmoError::Config {
                     file: checkpoint::paths(base).0.display().to_string(),
@@ -147,7 +150,10 @@ where
         if spec.log_every > 0 && (step + 1) % spec.log_every == 0 {
             log.write(&rec)?;
         }
-        progress.update(step + 1, &format!("loss {:.4} lr {lr:.2e}", window.0 / window.1 as f64));
+        progress.update(
+            step + 1,
+            &format!("loss {:.4} lr {lr:.2e}", window.0 / window.1 as f64),
+        );
         if window.1 >= 20 {
             window = (0.0, 0);
         }
@@ -190,9 +196,19 @@ pub fn save_state<M: ModuleSnapshot>(
     optim: Option<&burn::optim::ModuleOptimizer>,
     state: &TrainerState,
 ) -> Result<(), CosmoError> {
-    checkpoint::save(base, model, cfg, optim, serde_json::to_value(state).expect("state serialises"))
+    checkpoint::save(
+        base,
+        model,
+        cfg,
+        optim,
+        serde_json::to_value(state).expect("state serialises"),
+    )
 }
 
 fn model_device<M: Module>(model: &M) -> Device {
-    model.devices().into_iter().next().unwrap_or_else(|| Device::default().autodiff())
+    model
+        .devices()
+        .into_iter()
+        .next()
+        .unwrap_or_else(|| Device::default().autodiff())
 }

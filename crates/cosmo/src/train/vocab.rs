@@ -51,8 +51,16 @@ impl WordVocab {
         }
         let mut by_freq: Vec<(String, usize)> = count.into_iter().collect();
         by_freq.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
-        let words: Vec<String> = SPECIAL.iter().map(|s| s.to_string()).chain(by_freq.into_iter().map(|(w, _)| w)).collect();
-        let index = words.iter().enumerate().map(|(i, w)| (w.clone(), i as u32)).collect();
+        let words: Vec<String> = SPECIAL
+            .iter()
+            .map(|s| s.to_string())
+            .chain(by_freq.into_iter().map(|(w, _)| w))
+            .collect();
+        let index = words
+            .iter()
+            .enumerate()
+            .map(|(i, w)| (w.clone(), i as u32))
+            .collect();
         WordVocab { words, index }
     }
 
@@ -69,7 +77,11 @@ impl WordVocab {
     /// `[CLS] words [SEP]`, truncated to `max_len` tokens (keeping [SEP]).
     pub fn encode(&self, text: &str, max_len: usize) -> Vec<u32> {
         let mut ids = vec![CLS];
-        ids.extend(words(text).iter().map(|w| self.index.get(w).copied().unwrap_or(UNK)));
+        ids.extend(
+            words(text)
+                .iter()
+                .map(|w| self.index.get(w).copied().unwrap_or(UNK)),
+        );
         ids.truncate(max_len.max(2) - 1);
         ids.push(SEP);
         ids
