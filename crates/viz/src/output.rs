@@ -1,7 +1,6 @@
 //! Writing pictures and pages atomically: a temp file beside the target,
 //! then a rename, so a reader never sees half a file.
 
-use std::io::Write;
 use std::path::Path;
 
 use crate::scene::EpisodeScene;
@@ -9,33 +8,14 @@ use crate::{Error, Result};
 
 /// Writes `bytes` to `path` via a temp file in the same directory and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let name = path.file_name().ok_or_else(|| {
-        Error::invalid(
+    if path.file_name().is_none() {
+        return Err(Error::invalid(
             "output path",
             path.display().to_string(),
             "expected a file name",
-        )
-    })?;
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(Error::io(path, e));
+        ));
     }
-    Ok(())
+    Ok(vln::atomic::write_atomic(path, bytes)?)
 }
 
 /// Picture format chosen by the file extension.

@@ -5,6 +5,7 @@
 //! -> batches -> (network, elsewhere) -> actions -> trajectories -> metrics.
 
 pub mod annotations;
+pub mod atomic;
 pub mod baselines;
 pub mod batch;
 pub mod check;

@@ -3,7 +3,6 @@
 //! and DUET's (`{"instr_id", "trajectory": [[vp, ..], ..] per action,
 //! "pred_objid"?}`); the official one is written, atomically.
 
-use std::io::Write;
 use std::path::Path;
 
 use serde::Serialize;
@@ -172,21 +171,4 @@ pub fn write_official(file: &Path, preds: &[Prediction]) -> Result<()> {
     write_atomic(file, &bytes)
 }
 
-/// Writes `bytes` to a temporary file next to `file`, then renames it over.
-pub fn write_atomic(file: &Path, bytes: &[u8]) -> Result<()> {
-    let name = file
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = file.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    let res = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, file)
-    })();
-    res.map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io(file, e)
-    })
-}
+pub use crate::atomic::write_atomic;

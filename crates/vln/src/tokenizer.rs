@@ -186,9 +186,7 @@ impl InstrTokenizer {
             .inner
             .to_string(false)
             .map_err(|e| Error::invalid(path, "tokenizer", format!("cannot serialise: {e}")))?;
-        let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, json).map_err(|e| Error::io(&tmp, e))?;
-        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+        crate::atomic::write_atomic(path, json.as_bytes())
     }
 }
 

@@ -54,27 +54,16 @@ pub fn fnv1a(bytes: &[u8]) -> String {
     format!("{h:016x}")
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder.
+/// Writes `bytes` to `path` atomically (`vln::atomic`), creating its folder.
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<(), CosmoError> {
-    let err = |e: std::io::Error| CosmoError::Load {
+    let err = |detail: String| CosmoError::Load {
         file: path.display().to_string(),
-        detail: format!("cannot write: {e}"),
+        detail,
     };
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(err)?;
+        std::fs::create_dir_all(dir).map_err(|e| err(format!("cannot create folder: {e}")))?;
     }
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    {
-        use std::io::Write;
-        let mut f = std::fs::File::create(&tmp).map_err(err)?;
-        f.write_all(bytes).map_err(err)?;
-        f.sync_all().map_err(err)?;
-    }
-    std::fs::rename(&tmp, path).map_err(err)
+    vln::atomic::write_atomic(path, bytes).map_err(|e| err(format!("cannot write: {e}")))
 }
 
 /// The three files of checkpoint `base` (e.g. `runs/x/last`).

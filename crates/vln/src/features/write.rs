@@ -12,6 +12,7 @@ use std::path::Path;
 use hdf5_pure::{AttrValue, FileBuilder};
 
 use super::{width_ok, ObjectFeatures, FEAT_DIM, LOGIT_DIM, NUM_VIEWS};
+use crate::atomic::write_atomic;
 use crate::error::{Error, Result};
 
 fn filtered(b: &mut hdf5_pure::DatasetBuilder, chunk: &[u64]) {
@@ -25,21 +26,7 @@ fn finish(path: &Path, builder: FileBuilder) -> Result<()> {
     let bytes = builder
         .finish()
         .map_err(|e| Error::invalid(path, "/", format!("building HDF5 file failed: {e}")))?;
-    atomic_write(path, &bytes)
-}
-
-/// Writes `bytes` to `path` through a temporary file in the same directory.
-fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io(path, e)
-    })
+    write_atomic(path, &bytes)
 }
 
 /// Writes a view-feature file: one dataset per `(key, rows)` item, where

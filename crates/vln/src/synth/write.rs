@@ -9,6 +9,7 @@ use serde_json::{json, Value};
 
 use super::render::{seen_objects, ObjectRows};
 use super::{Split, SynthConfig, SynthItem, SynthWorld, SPLITS};
+use crate::atomic::write_atomic;
 use crate::error::{Error, Result};
 use crate::features::{self, feature_key, write_object_features, write_view_features};
 use crate::tokenizer::InstrTokenizer;
@@ -25,22 +26,9 @@ pub struct WriteSummary {
     pub object_datasets: usize,
 }
 
-pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io(path, e)
-    })
-}
-
 fn write_json(path: &Path, v: &Value) -> Result<()> {
     let text = serde_json::to_vec(v).map_err(|e| Error::json(path, e))?;
-    atomic_write(path, &text)
+    write_atomic(path, &text)
 }
 
 fn mkdir(p: &Path) -> Result<()> {
@@ -305,7 +293,7 @@ pub fn write_world(
         .iter()
         .map(|h| format!("{}\n", h.scan))
         .collect();
-    atomic_write(&conn.join("scans.txt"), scans.as_bytes())?;
+    write_atomic(&conn.join("scans.txt"), scans.as_bytes())?;
     for sp in SPLITS {
         let mut r = r2r_json(world, sp);
         encode(&mut r, tok, &dir.join("R2R"))?;
@@ -350,7 +338,7 @@ pub fn write_world(
         objs.iter().map(|(k, o)| (k, o)),
     )?;
     write_json(&dir.join("synth.json"), &config_json(&world.config))?;
-    atomic_write(&dir.join("README.md"), readme(world, &s).as_bytes())?;
+    write_atomic(&dir.join("README.md"), readme(world, &s).as_bytes())?;
     Ok(s)
 }
 
