@@ -7,6 +7,7 @@
 
 use std::collections::HashMap;
 use std::hash::Hash;
+use std::sync::{Arc, Mutex, MutexGuard};
 
 pub struct Lru<K, V> {
     capacity: usize,
@@ -53,6 +54,39 @@ impl<K: Eq + Hash + Clone, V: Clone> Lru<K, V> {
 
     pub fn len(&self) -> usize {
         self.map.len()
+    }
+}
+
+/// The feature stores' cache: decoded values by dataset key, behind a mutex.
+/// Values are decoded outside the lock, so concurrent misses do not
+/// serialise on decompression.
+pub struct SharedCache<T>(Mutex<Lru<String, Arc<T>>>);
+
+impl<T> SharedCache<T> {
+    pub fn new(capacity: usize) -> Self {
+        SharedCache(Mutex::new(Lru::new(capacity)))
+    }
+
+    /// The cached value for `key`, or `load()`'s, which is then cached.
+    pub fn get_or_load<E>(
+        &self,
+        key: &str,
+        load: impl FnOnce() -> Result<T, E>,
+    ) -> Result<Arc<T>, E> {
+        if let Some(hit) = self.lock().get(&key.to_string()) {
+            return Ok(hit);
+        }
+        let item = Arc::new(load()?);
+        self.lock().insert(key.to_string(), item.clone());
+        Ok(item)
+    }
+
+    pub fn len(&self) -> usize {
+        self.lock().len()
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Lru<String, Arc<T>>> {
+        self.0.lock().unwrap_or_else(|p| p.into_inner())
     }
 }
 

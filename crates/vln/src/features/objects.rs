@@ -2,10 +2,10 @@
 //! attributes DUET reads (`directions`, `sizes`, `bboxes`, `obj_ids`).
 
 use std::path::Path;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use super::h5::{attr_f32, attr_ids, H5File};
-use super::lru::Lru;
+use super::lru::SharedCache;
 use super::{feature_key, split_logits, width_ok, FEAT_DIM, LOGIT_DIM, MAX_OBJECTS};
 use crate::error::{Error, Result};
 
@@ -72,7 +72,7 @@ impl ObjectFeatures {
 pub struct ObjectFeatureStore {
     h5: H5File,
     max_objects: usize,
-    cache: Mutex<Lru<String, Arc<ObjectFeatures>>>,
+    cache: SharedCache<ObjectFeatures>,
 }
 
 fn pairs<const K: usize>(flat: &[f32]) -> Vec<[f32; K]> {
@@ -94,7 +94,7 @@ impl ObjectFeatureStore {
         Ok(ObjectFeatureStore {
             h5,
             max_objects,
-            cache: Mutex::new(Lru::new(capacity)),
+            cache: SharedCache::new(capacity),
         })
     }
 
@@ -125,24 +125,13 @@ impl ObjectFeatureStore {
     }
 
     pub fn get_key(&self, key: &str) -> Result<Arc<ObjectFeatures>> {
-        if let Some(hit) = self
-            .cache
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .get(&key.to_string())
-        {
-            return Ok(hit);
-        }
-        let item = if self.h5.contains(key) {
-            Arc::new(self.read(key)?)
-        } else {
-            Arc::new(ObjectFeatures::default())
-        };
-        self.cache
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .insert(key.to_string(), item.clone());
-        Ok(item)
+        self.cache.get_or_load(key, || {
+            if self.h5.contains(key) {
+                self.read(key)
+            } else {
+                Ok(ObjectFeatures::default())
+            }
+        })
     }
 
     fn read(&self, key: &str) -> Result<ObjectFeatures> {

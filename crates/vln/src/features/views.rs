@@ -1,10 +1,10 @@
 //! Panorama (view) features: one (36, 768[+1000]) table per viewpoint.
 
 use std::path::Path;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use super::h5::H5File;
-use super::lru::Lru;
+use super::lru::SharedCache;
 use super::{feature_key, split_logits, width_ok, FEAT_DIM, LOGIT_DIM, NUM_VIEWS};
 use crate::error::{Error, Result};
 
@@ -36,9 +36,7 @@ impl ViewFeatures {
 /// share between threads (`Arc<ViewFeatureStore>`).
 pub struct ViewFeatureStore {
     h5: H5File,
-    // Reads happen outside this lock, so concurrent misses do not serialise
-    // on decompression.
-    cache: Mutex<Lru<String, Arc<ViewFeatures>>>,
+    cache: SharedCache<ViewFeatures>,
 }
 
 impl ViewFeatureStore {
@@ -54,7 +52,7 @@ impl ViewFeatureStore {
         let h5 = H5File::open(path.as_ref())?;
         Ok(ViewFeatureStore {
             h5,
-            cache: Mutex::new(Lru::new(capacity)),
+            cache: SharedCache::new(capacity),
         })
     }
 
@@ -88,14 +86,10 @@ impl ViewFeatureStore {
     /// shape other than (36, 768) / (36, 1768), non-float dtype, or data the
     /// reader cannot decode (corrupted or truncated file).
     pub fn get_key(&self, key: &str) -> Result<Arc<ViewFeatures>> {
-        if let Some(hit) = self
-            .cache
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .get(&key.to_string())
-        {
-            return Ok(hit);
-        }
+        self.cache.get_or_load(key, || self.read(key))
+    }
+
+    fn read(&self, key: &str) -> Result<ViewFeatures> {
         let (values, rows, cols) = self.h5.read_rows(key)?;
         if rows != NUM_VIEWS || !width_ok(cols) {
             return Err(Error::invalid(
@@ -105,16 +99,11 @@ impl ViewFeatureStore {
             ));
         }
         let (feats, logits) = split_logits(&values, rows, cols);
-        let item = Arc::new(ViewFeatures { feats, logits });
-        self.cache
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .insert(key.to_string(), item.clone());
-        Ok(item)
+        Ok(ViewFeatures { feats, logits })
     }
 
     /// Decoded viewpoints currently cached.
     pub fn cached(&self) -> usize {
-        self.cache.lock().unwrap_or_else(|p| p.into_inner()).len()
+        self.cache.len()
     }
 }
