@@ -18,19 +18,22 @@ pub struct Args {
     pub quiet: bool,
 }
 
+impl Args {
+    /// Options of a run started from the command line (`pretrain` shares them).
+    pub fn options(&self) -> RunOptions {
+        RunOptions {
+            resume: self.resume,
+            quiet: self.quiet,
+            no_checkpoints: false,
+            stop_after: None,
+        }
+    }
+}
+
 pub fn run(a: Args) -> anyhow::Result<()> {
     let cfg = RunConfig::from_toml_file(&a.config)?;
     let (cfg, data) = prepare(&cfg)?;
-    let out = train(
-        &cfg,
-        &data,
-        &RunOptions {
-            resume: a.resume,
-            quiet: a.quiet,
-            no_checkpoints: false,
-            stop_after: None,
-        },
-    )?;
+    let out = train(&cfg, &data, &a.options())?;
     let pictures = crate::curves::draw_run_curves(&out.log_path, &cfg.run.name)?;
     if let Some(p) = &out.pretrain {
         println!(
