@@ -7,9 +7,21 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use cosmo::bench::{self, Repeats};
+use cosmo::train::run::{prepare, train, RunOptions};
+use cosmo::train::runconfig::RunConfig;
 
 #[derive(clap::Args)]
 pub struct Args {
+    /// `train`: training and evaluation throughput of a run preset instead
+    /// (pretraining and fine-tuning samples/s, greedy evaluation episodes/s).
+    #[arg(value_parser = ["train"])]
+    pub what: Option<String>,
+    /// With `train`: the run preset (default: the demo's COSMO preset).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// With `train`: steps of each phase to time.
+    #[arg(long, default_value_t = 20)]
+    pub steps: u64,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -25,9 +37,123 @@ pub struct Args {
     /// Measure one thing only (for profilers): text, nav1, nav8 or train8.
     #[arg(long)]
     pub only: Option<String>,
+    /// Run bench/torch/compare.py: the PyTorch implementation on the same
+    /// weights and inputs, outputs checked to 1e-4, and the ratio table
+    /// (needs python3 with torch).
+    #[arg(long)]
+    pub vs_torch: bool,
+    /// Threads for both sides with --vs-torch.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+}
+
+/// compare.py in the checkout this binary was built from, or under the
+/// current directory.
+fn compare_script() -> anyhow::Result<PathBuf> {
+    let built = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../bench/torch/compare.py");
+    let here = PathBuf::from("bench/torch/compare.py");
+    [here, built]
+        .into_iter()
+        .find(|p| p.is_file())
+        .context("bench/torch/compare.py not found (run from the repository root)")
+}
+
+/// One run of both implementations; compare.py drives this binary itself.
+fn vs_torch(a: &Args) -> anyhow::Result<()> {
+    let script = compare_script()?;
+    let exe = std::env::current_exe().context("locating the cosmo binary")?;
+    let status = std::process::Command::new("python3")
+        .arg(&script)
+        .arg("--cosmo")
+        .arg(&exe)
+        .args(["--threads", &a.threads.to_string()])
+        .args(["--reps", &a.reps.to_string()])
+        .args(["--train-reps", &a.train_reps.to_string()])
+        .status()
+        .with_context(|| format!("running python3 {}", script.display()))?;
+    anyhow::ensure!(
+        status.success(),
+        "{} failed ({status}); it needs python3 with torch installed",
+        script.display()
+    );
+    Ok(())
+}
+
+/// Times `steps` pretraining and fine-tuning steps of a preset (no
+/// checkpoints, in a temporary run folder) and one greedy evaluation.
+fn train_throughput(a: &Args) -> anyhow::Result<()> {
+    let mut cfg = match &a.config {
+        Some(p) => RunConfig::from_toml_file(p)?,
+        None => RunConfig::from_toml_str(cosmo::train::demo::COSMO_TOML, "<demo preset>")?,
+    };
+    let dir = std::env::temp_dir().join(format!("cosmo_bench_train_{}", std::process::id()));
+    cfg.run.out_dir = dir.clone();
+    cfg.pretrain.steps = if cfg.pretrain.steps > 0 { a.steps } else { 0 };
+    cfg.finetune.steps = a.steps.max(1);
+    cfg.finetune.eval_every = 0;
+    cfg.finetune.eval_splits.truncate(1);
+    let (cfg, data) = prepare(&cfg)?;
+    let out = train(
+        &cfg,
+        &data,
+        &RunOptions {
+            resume: false,
+            quiet: true,
+            no_checkpoints: true,
+            stop_after: None,
+        },
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = out?;
+    let pre = out.pretrain.as_ref().map(|p| p.samples_per_s());
+    let ft = out.finetune.samples_per_s();
+    let eval = out.evals.first();
+    let threads = bench::threads();
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "config": cfg.run.name, "threads": threads, "steps": a.steps,
+                "batch": cfg.finetune.batch,
+                "pretrain_samples_per_s": pre, "finetune_samples_per_s": ft,
+                "eval_split": eval.map(|r| r.split.clone()),
+                "eval_episodes_per_s": eval.map(|r| r.episodes_per_s()),
+            })
+        );
+        return Ok(());
+    }
+    println!(
+        "{} ({} threads), {} steps per phase",
+        cfg.run.name, threads, a.steps
+    );
+    if let Some(p) = pre {
+        println!(
+            "  pretraining  {p:>8.1} samples/s (batch {})",
+            cfg.pretrain.batch
+        );
+    }
+    println!(
+        "  fine-tuning  {ft:>8.1} episodes/s (batch {}, teacher + sampled rollouts)",
+        cfg.finetune.batch
+    );
+    if let Some(r) = eval {
+        println!(
+            "  evaluation   {:>8.1} episodes/s (greedy, {} episodes of {})",
+            r.episodes_per_s(),
+            r.episodes,
+            r.split
+        );
+    }
+    Ok(())
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
+    if a.what.as_deref() == Some("train") {
+        return train_throughput(&a);
+    }
+    if a.vs_torch {
+        return vs_torch(&a);
+    }
     if let Some(dir) = &a.export {
         bench::export(dir, &bench::bench_config())?;
         eprintln!("exported weights, inputs and outputs to {}", dir.display());

@@ -1,5 +1,6 @@
 //! `cosmo eval --config FILE --checkpoint CKPT --split S [--submit OUT.json]`:
-//! greedy batched evaluation; official-format predictions for submission.
+//! greedy batched evaluation; official-format predictions for submission
+//! (REVERIE runs: with `predObjId`).
 
 use std::path::PathBuf;
 
@@ -24,7 +25,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let cfg = RunConfig::from_toml_file(&a.config)?;
     let (cfg, data) = prepare(&cfg)?;
     let r = eval_checkpoint(&cfg, &data, &a.checkpoint, &a.split)?;
-    println!(
+    // REVERIE: predictions carry predObjId (the best OG score at the final
+    // viewpoint), written by `write_official` below.
+    if r.reverie.is_some() {
+        println!("{}", r.summary());
+    } else {
+        println!(
         "{}: SR {:.1} SPL {:.1} OSR {:.1} NE {:.2} nDTW {:.1} TL {:.2} ({} episodes, {:.1} episodes/s)",
         r.split,
         r.means.sr,
@@ -36,6 +42,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         r.episodes,
         r.episodes_per_s()
     );
+    }
     if let Some(p) = &a.submit {
         vln::preds::write_official(p, &r.predictions)?;
         println!("predictions: {}", p.display());

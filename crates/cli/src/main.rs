@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod alloc;
 mod baseline;
 mod data;
 mod env_cmd;
@@ -17,9 +18,6 @@ mod eval;
 mod info;
 mod pretrain;
 mod train;
-
-#[global_allocator]
-static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 #[derive(Parser)]
 #[command(
@@ -63,6 +61,7 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
+    alloc::tune();
     let cli = Cli::parse();
     match cli.command {
         Command::Info(args) => info::run(args),

@@ -51,6 +51,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         f.samples_per_s()
     );
     for r in &out.evals {
+        if r.reverie.is_some() {
+            println!("{}", r.summary());
+            continue;
+        }
         println!(
             "{}: SR {:.1} SPL {:.1} OSR {:.1} NE {:.2} ({} episodes, {:.1} episodes/s)",
             r.split,

@@ -340,6 +340,11 @@ pub fn gemm_gmacs(m: usize, k: usize, n: usize, reps: usize, device: &Device) ->
     (m * k * n) as f64 / (ms * 1e-3) / 1e9
 }
 
+/// Worker threads of the CPU backend (rayon's pool; RAYON_NUM_THREADS sets it).
+pub fn threads() -> usize {
+    rayon::current_num_threads()
+}
+
 pub fn run(reps: Repeats) -> BenchReport {
     let cfg = bench_config();
     let device = Device::flex();
@@ -347,7 +352,7 @@ pub fn run(reps: Repeats) -> BenchReport {
     BenchReport {
         model: "cosmo".into(),
         backend: "burn-flex".into(),
-        threads: rayon::current_num_threads(),
+        threads: threads(),
         repeats: reps,
         text_encode_ms_b1: text_encode_ms(&model, 1, reps.text, &device),
         text_encode_ms_b8: text_encode_ms(&model, 8, reps.text, &device),

@@ -61,9 +61,9 @@ impl ViewEmbedding {
         nav_types: Tensor<2, Int>,
     ) -> Tensor<3> {
         let _scope = crate::cost::scope("view_embedding");
-        let x = self.img_norm.forward(ops::linear(&self.img, feats))
-            + self.loc_norm.forward(ops::linear(&self.loc, loc))
+        let x = ops::layer_norm(&self.img_norm, ops::linear(&self.img, feats))
+            + ops::layer_norm(&self.loc_norm, ops::linear(&self.loc, loc))
             + self.nav_type.forward(nav_types);
-        self.dropout.forward(self.norm.forward(x))
+        self.dropout.forward(ops::layer_norm(&self.norm, x))
     }
 }

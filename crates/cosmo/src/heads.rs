@@ -40,9 +40,7 @@ impl ScoreHead {
     /// x [B,S,in] -> scores [B,S].
     pub fn forward(&self, x: Tensor<3>) -> Tensor<2> {
         let [b, s, _] = x.dims();
-        let h = self
-            .norm
-            .forward(activation::relu(ops::linear(&self.fc1, x)));
+        let h = ops::layer_norm(&self.norm, activation::relu(ops::linear(&self.fc1, x)));
         ops::linear(&self.fc2, h).reshape([b, s])
     }
 }

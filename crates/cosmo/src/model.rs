@@ -142,6 +142,9 @@ pub struct StepOutput {
     /// Object-grounding scores [B,V] over the pano tokens, masked except
     /// objects (when the model has the OG head).
     pub objects: Option<Tensor<2>>,
+    /// Local-branch outputs [B,1+V,D] over [stop] + pano tokens (the
+    /// pretraining heads read the views' rows, e.g. MRC).
+    pub local_tokens: Tensor<3>,
 }
 
 fn bool_tensor(v: &[bool], shape: [usize; 2], device: &Device) -> Tensor<2, Bool> {
@@ -302,9 +305,7 @@ impl NavModel {
             let steps = int_tensor(map.step_ids.clone(), [b, g], &device);
             let x = map_x
                 + self.step_embedding.forward(steps)
-                + self
-                    .global_pos_norm
-                    .forward(ops::linear(&self.global_pos, pos));
+                + ops::layer_norm(&self.global_pos_norm, ops::linear(&self.global_pos, pos));
             let dist = float_tensor(&map.dist, [b, g, g, 1], &device);
             let bias = self.graph_bias.forward(dist).reshape([b, g, g]);
             let ctx = TextContext {
@@ -321,10 +322,8 @@ impl NavModel {
             let _s = crate::cost::scope("local");
             let pos = float_tensor(&pano.local_pos, [b, v + 1, 14], &device);
             let tokens = Tensor::cat(vec![Tensor::<3>::zeros([b, 1, d], &device), encoded], 1);
-            let x = tokens
-                + self
-                    .local_pos_norm
-                    .forward(ops::linear(&self.local_pos, pos));
+            let x =
+                tokens + ops::layer_norm(&self.local_pos_norm, ops::linear(&self.local_pos, pos));
             let mut lm = Vec::with_capacity(b * (v + 1));
             for r in 0..b {
                 lm.push(true);
@@ -492,7 +491,7 @@ impl NavModel {
                 .map(|i| pano.mask[i] && pano.nav_types[i] == 2)
                 .collect();
             let obj = bool_tensor(&obj, [b, v], device);
-            h.forward(local_x.narrow(1, 1, v))
+            h.forward(local_x.clone().narrow(1, 1, v))
                 .mask_fill(obj.bool_not(), MASKED)
         });
         StepOutput {
@@ -501,6 +500,7 @@ impl NavModel {
             global,
             local,
             objects,
+            local_tokens: local_x,
         }
     }
 }

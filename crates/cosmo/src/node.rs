@@ -63,7 +63,7 @@ impl NodeEncoder {
             x = layer.forward(x, mask_add.clone(), None);
         }
         if let Some(norm) = &self.final_norm {
-            x = norm.forward(x);
+            x = ops::layer_norm(norm, x);
         }
         let pooled = ops::masked_mean(x.clone(), mask.clone());
         (x, pooled)

@@ -1,9 +1,8 @@
 //! Tensor ops the blocks share, each adding its multiply-accumulates to
 //! [`crate::cost`] from the shapes it runs on.
 
-use burn::nn::Linear;
+use burn::nn::{LayerNorm, Linear};
 use burn::prelude::*;
-use burn::tensor::activation;
 
 /// Additive value for masked attention logits and action scores: large enough
 /// that exp() underflows to exactly 0, finite so that 0 * masked stays 0.
@@ -78,6 +77,22 @@ pub fn masked_mean(x: Tensor<3>, mask: Tensor<2, Bool>) -> Tensor<2> {
     (x * m).sum_dim(1).div(count).squeeze_dim::<2>(1)
 }
 
+/// Exact (erf) GELU; fused for f32 (see [`crate::fused`]).
 pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    activation::gelu(x)
+    crate::fused::gelu(x)
+}
+
+/// `ln.forward(x)` over the last dim; fused for f32 (see [`crate::fused`]).
+pub fn layer_norm<const D: usize>(ln: &LayerNorm, x: Tensor<D>) -> Tensor<D> {
+    crate::fused::layer_norm(ln, x)
+}
+
+/// softmax(logits * scale + mask_add) over the last dim, mask_add
+/// broadcasting on the other dims; fused for f32 (see [`crate::fused`]).
+pub fn masked_softmax<const D: usize>(
+    logits: Tensor<D>,
+    scale: f64,
+    mask_add: Tensor<D>,
+) -> Tensor<D> {
+    crate::fused::masked_softmax(logits, scale, mask_add)
 }

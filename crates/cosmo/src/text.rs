@@ -13,6 +13,7 @@ use crate::blocks::attention::{
     additive_mask, layer_norm, TransformerLayer, TransformerLayerConfig,
 };
 use crate::error::CosmoError;
+use crate::ops;
 
 #[derive(Config, Debug)]
 pub struct TextEncoderConfig {
@@ -89,7 +90,7 @@ impl TextEncoder {
         let x = e.word_embeddings.forward(ids)
             + e.position_embeddings.forward(pos)
             + e.token_type_embeddings.forward(types);
-        let mut x = e.dropout.forward(e.layer_norm.forward(x));
+        let mut x = e.dropout.forward(ops::layer_norm(&e.layer_norm, x));
         let mask_add = additive_mask(mask);
         for layer in &self.layers {
             x = layer.forward(x, mask_add.clone(), None);

@@ -5,7 +5,6 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::prelude::*;
-use burn::tensor::activation;
 
 use crate::ops::{self, MASKED};
 
@@ -72,12 +71,14 @@ impl MultiHeadAttention {
         let q = split(ops::linear(&self.query, q_in), sq);
         let k = split(ops::linear(&self.key, kv.clone()), sk);
         let v = split(ops::linear(&self.value, kv), sk);
-        let mut logits =
-            ops::matmul(q, k.swap_dims(2, 3)).mul_scalar(1.0 / (hd as f64).sqrt()) + mask_add;
-        if let Some(bias) = bias {
-            logits = logits + bias.unsqueeze_dim::<4>(1);
-        }
-        let p = activation::softmax(logits, 3);
+        // The bias joins the [B,1,1,Sk] mask as one [B,1,Sq,Sk] additive
+        // term (H times smaller than the logits), fused with the scaling.
+        let add = match bias {
+            Some(bias) => mask_add + bias.unsqueeze_dim::<4>(1),
+            None => mask_add,
+        };
+        let logits = ops::matmul(q, k.swap_dims(2, 3));
+        let p = ops::masked_softmax(logits, 1.0 / (hd as f64).sqrt(), add);
         let ctx = ops::matmul(p, v).swap_dims(1, 2).reshape([b, sq, d]);
         ops::linear(&self.out, ctx)
     }
@@ -157,17 +158,17 @@ impl TransformerLayerConfig {
 impl TransformerLayer {
     pub fn forward(&self, x: Tensor<3>, mask_add: Tensor<4>, bias: Option<Tensor<3>>) -> Tensor<3> {
         if self.pre_ln {
-            let h = self.attn_norm.forward(x.clone());
+            let h = ops::layer_norm(&self.attn_norm, x.clone());
             let x = x + self
                 .dropout
                 .forward(self.attn.forward(h.clone(), h, mask_add, bias));
-            let h = self.ffn_norm.forward(x.clone());
+            let h = ops::layer_norm(&self.ffn_norm, x.clone());
             x + self.dropout.forward(self.ffn.forward(h))
         } else {
             let a = self.attn.forward(x.clone(), x.clone(), mask_add, bias);
-            let x = self.attn_norm.forward(x + self.dropout.forward(a));
+            let x = ops::layer_norm(&self.attn_norm, x + self.dropout.forward(a));
             let f = self.ffn.forward(x.clone());
-            self.ffn_norm.forward(x + self.dropout.forward(f))
+            ops::layer_norm(&self.ffn_norm, x + self.dropout.forward(f))
         }
     }
 }
@@ -203,7 +204,7 @@ impl CrossAttentionLayerConfig {
 impl CrossAttentionLayer {
     pub fn forward(&self, x: Tensor<3>, text: Tensor<3>, text_mask_add: Tensor<4>) -> Tensor<3> {
         let a = self.attn.forward(x.clone(), text, text_mask_add, None);
-        self.norm.forward(x + self.dropout.forward(a))
+        ops::layer_norm(&self.norm, x + self.dropout.forward(a))
     }
 }
 

@@ -206,7 +206,7 @@ impl Rss {
         let y = self.core.scan(layout::gather_steps(xi, idx), &valid);
         let y = y.clone().narrow(1, 0, s) + layout::gather_steps(y, layout::mirror(mask));
         let out = ops::linear(&self.out_proj, y * activation::silu(z));
-        self.norm.forward(x + self.dropout.forward(out))
+        ops::layer_norm(&self.norm, x + self.dropout.forward(out))
     }
 }
 
@@ -261,7 +261,7 @@ impl Cs3 {
             + (text.u_last.clone() * self.core.d.val().reshape([1, e])).reshape([b, 1, e]);
         let g = activation::silu(ops::linear(&self.in_proj_x, x.clone()));
         let out = ops::linear(&self.out_proj, g * o);
-        self.norm.forward(x + self.dropout.forward(out))
+        ops::layer_norm(&self.norm, x + self.dropout.forward(out))
     }
 }
 
@@ -295,7 +295,7 @@ impl MambaBlock {
     /// Over x's own tokens (RSS replacement).
     pub fn forward(&self, x: Tensor<3>, mask: &Tensor<2, Bool>) -> Tensor<3> {
         let out = self.mix(x.clone(), mask);
-        self.norm.forward(x + self.dropout.forward(out))
+        ops::layer_norm(&self.norm, x + self.dropout.forward(out))
     }
 
     /// Over [x | text] valid tokens, keeping x's outputs (CS3 replacement).
@@ -310,6 +310,6 @@ impl MambaBlock {
         let (idx, valid) = layout::concat(mask, text_mask);
         let seq = layout::gather_steps(Tensor::cat(vec![x.clone(), text], 1), idx);
         let out = self.mix(seq, &valid).narrow(1, 0, s);
-        self.norm.forward(x + self.dropout.forward(out))
+        ops::layer_norm(&self.norm, x + self.dropout.forward(out))
     }
 }

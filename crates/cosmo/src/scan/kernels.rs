@@ -10,7 +10,8 @@
 // Lane loops index several arrays at once; iterator chains would hide that.
 #![allow(clippy::needless_range_loop)]
 
-use super::exp::{exp, fma};
+use crate::simd::dispatch;
+use crate::simd::exp::{exp, fma};
 use rayon::prelude::*;
 
 /// Lanes per channel block.
@@ -112,42 +113,6 @@ fn a_block(inp: &ScanInputs, e0: usize, w: usize, al: &mut [Lanes]) {
             row[j] = inp.a[(e0 + j) * n + k];
         }
     }
-}
-
-/// Runs `$body` compiled for the best instruction set available: the body
-/// is inlined into a `#[target_feature]` wrapper, with the const `$fma`
-/// telling the kernels whether `mul_add` is a native instruction.
-macro_rules! dispatch {
-    ($fma:ident => $body:expr) => {{
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
-            unsafe fn v4<R>(f: impl FnOnce() -> R) -> R {
-                f()
-            }
-            #[target_feature(enable = "avx2,fma")]
-            unsafe fn v3<R>(f: impl FnOnce() -> R) -> R {
-                f()
-            }
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                const $fma: bool = true;
-                unsafe { v4(|| $body) }
-            } else if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                const $fma: bool = true;
-                unsafe { v3(|| $body) }
-            } else {
-                const $fma: bool = false;
-                $body
-            }
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            const $fma: bool = false;
-            $body
-        }
-    }};
 }
 
 /// One step of the recurrence for one state row: h = exp(dl a) h + du b_k.

@@ -23,7 +23,6 @@
 //! otherwise hit slow denormals); results differ from exact by < 1e-30.
 
 mod backend;
-mod exp;
 pub mod kernels;
 pub mod naive;
 

@@ -1,25 +1,47 @@
 //! Environment observations -> model inputs (the contract of
 //! `crate::inputs`). Map tokens are [stop] then the topological map's nodes
 //! in map order, so map node m is token 1 + m and its id is m (stable for
-//! the whole episode, as the map only grows).
+//! the whole episode, as the map only grows). Pano tokens are the 36
+//! views, then (REVERIE) the current viewpoint's objects, then padding.
+
+use std::sync::Arc;
 
 use vln::env::Observation;
-use vln::geometry::{view_angle_features, NUM_VIEWS};
+use vln::geometry::{relative_angle_feature, view_angle_features, NUM_VIEWS};
 use vln::topo::MAX_DIST;
 
 use crate::inputs::{MapBatch, NodeKind, PanoBatch, TextBatch};
 
-use super::data::NavData;
-use super::vocab::PAD;
+use crate::error::CosmoError;
 
-/// Token ids of several instructions, padded to the longest.
-pub fn text_batch(tokens: &[&[u32]]) -> TextBatch {
+use super::data::{NavData, VpObjects};
+
+/// The 7-d location feature of an object seen from heading `h`, elevation
+/// `e`: DUET's `[sin, cos]` of the relative angles, then box height / 480,
+/// width / 640 and area / (480 * 640).
+pub fn object_loc(direction: [f32; 2], size: [f32; 2], h: f64, e: f64) -> [f32; 7] {
+    let a = relative_angle_feature(direction[0] as f64, direction[1] as f64, h, e);
+    let (bw, bh) = (size[0], size[1]);
+    [
+        a[0],
+        a[1],
+        a[2],
+        a[3],
+        bh / 480.0,
+        bw / 640.0,
+        bh * bw / (480.0 * 640.0),
+    ]
+}
+
+/// Token ids of several instructions, padded to the longest with `pad`
+/// (the data's [`super::vocab::Specials::pad`]).
+pub fn text_batch(tokens: &[&[u32]], pad: u32) -> TextBatch {
     let len = tokens.iter().map(|t| t.len()).max().unwrap_or(1).max(1);
     let mut ids = Vec::with_capacity(tokens.len() * len);
     let mut mask = Vec::with_capacity(tokens.len() * len);
     for t in tokens {
         for k in 0..len {
-            ids.push(t.get(k).copied().unwrap_or(PAD) as i64);
+            ids.push(t.get(k).copied().unwrap_or(pad) as i64);
             mask.push(k < t.len());
         }
     }
@@ -55,10 +77,31 @@ pub fn step_inputs(
     obs: &[Observation<'_>],
     visits: &[VisitSteps],
     max_step_id: usize,
-) -> (PanoBatch, MapBatch) {
+) -> Result<(PanoBatch, MapBatch), CosmoError> {
+    step_inputs_objects(data, obs, visits, max_step_id).map(|(p, m, _)| (p, m))
+}
+
+/// [`step_inputs`] plus each row's objects (token `NUM_VIEWS + j` is object
+/// j of its row; `None` for data without objects).
+#[allow(clippy::type_complexity)]
+pub fn step_inputs_objects(
+    data: &NavData,
+    obs: &[Observation<'_>],
+    visits: &[VisitSteps],
+    max_step_id: usize,
+) -> Result<(PanoBatch, MapBatch, Vec<Option<Arc<VpObjects>>>), CosmoError> {
     let b = obs.len();
     let f = data.feat_dim;
-    let v = NUM_VIEWS;
+    let objects = obs
+        .iter()
+        .map(|o| data.objects(o.graph.scan(), o.vp))
+        .collect::<Result<Vec<_>, _>>()?;
+    let n_obj = objects
+        .iter()
+        .map(|o| o.as_ref().map_or(0, |o| o.len()))
+        .max()
+        .unwrap_or(0);
+    let v = NUM_VIEWS + n_obj;
     let g = 1 + obs.iter().map(|o| o.map.len()).max().unwrap_or(0);
     let mut pano = PanoBatch {
         batch: b,
@@ -67,7 +110,7 @@ pub fn step_inputs(
         feats: Vec::with_capacity(b * v * f),
         loc: Vec::with_capacity(b * v * 7),
         nav_types: vec![0; b * v],
-        mask: vec![true; b * v],
+        mask: vec![false; b * v],
         cand_map_token: vec![-1; b * v],
         local_pos: vec![0.0; b * (v + 1) * 14],
     };
@@ -83,11 +126,28 @@ pub fn step_inputs(
     };
     for (r, o) in obs.iter().enumerate() {
         let scan = o.graph.scan();
-        pano.feats.extend_from_slice(data.view_features(scan, o.vp));
+        pano.feats
+            .extend_from_slice(&data.view_features(scan, o.vp)?);
         for a in view_angle_features(o.heading, o.elevation) {
             pano.loc
                 .extend_from_slice(&[a[0], a[1], a[2], a[3], 1.0, 1.0, 1.0]);
         }
+        pano.mask[r * v..r * v + NUM_VIEWS].fill(true);
+        if let Some(objs) = &objects[r] {
+            pano.feats.extend_from_slice(&objs.feats);
+            for j in 0..objs.len() {
+                pano.loc.extend_from_slice(&object_loc(
+                    objs.directions[j],
+                    objs.sizes[j],
+                    o.heading,
+                    o.elevation,
+                ));
+                pano.nav_types[r * v + NUM_VIEWS + j] = 2;
+                pano.mask[r * v + NUM_VIEWS + j] = true;
+            }
+        }
+        pano.feats.resize((r + 1) * v * f, 0.0);
+        pano.loc.resize((r + 1) * v * 7, 0.0);
         let tm = o.map;
         let n = tm.len();
         let pos = tm.position_features(o.heading, o.elevation);
@@ -98,7 +158,7 @@ pub fn step_inputs(
             pano.local_pos[at..at + 7].copy_from_slice(&pos[0]);
         }
         // Candidates: when two share a view the nearer one keeps it.
-        let mut best: Vec<Option<(f64, usize)>> = vec![None; v];
+        let mut best: Vec<Option<(f64, usize)>> = vec![None; NUM_VIEWS];
         for c in o.candidates {
             if best[c.view_index].is_none_or(|(d, _)| c.distance < d) {
                 best[c.view_index] = Some((c.distance, c.viewpoint));
@@ -152,5 +212,5 @@ pub fn step_inputs(
             }
         }
     }
-    (pano, map)
+    Ok((pano, map, objects))
 }

@@ -1,10 +1,12 @@
-//! Greedy, batched evaluation with the standard evaluator's metrics.
+//! Greedy, batched evaluation with the standard evaluator's metrics
+//! (REVERIE: also SR / SPL by goal viewpoints, RGS and RGSPL from the
+//! predicted object, the highest OG score at the final viewpoint).
 
 use std::time::Instant;
 
 use burn::prelude::*;
 
-use vln::metrics::{r2r_item, R2rMeans, R2rScores};
+use vln::metrics::{r2r_item, reverie_item, R2rMeans, R2rScores, ReverieMeans, ReverieScores};
 use vln::preds::Prediction;
 
 use crate::error::CosmoError;
@@ -13,10 +15,14 @@ use crate::model::NavModel;
 use super::data::{NavData, NavItem};
 use super::rng::Rng;
 use super::rollout::{rollout, Feedback};
+use super::runconfig::Task;
 
 pub struct EvalResult {
     pub split: String,
+    /// R2R metrics against the annotated path (REVERIE too: NE, nDTW..).
     pub means: R2rMeans,
+    /// REVERIE data: SR, OSR, SPL by the target's goal viewpoints, RGS, RGSPL.
+    pub reverie: Option<ReverieMeans>,
     pub predictions: Vec<Prediction>,
     pub episodes: usize,
     pub seconds: f64,
@@ -26,9 +32,35 @@ impl EvalResult {
     pub fn episodes_per_s(&self) -> f64 {
         self.episodes as f64 / self.seconds.max(1e-9)
     }
-    /// The checkpoint-selection score (DUET: SR + SPL).
+    /// The checkpoint-selection score (DUET and DESIGN §6: SR + SPL; for
+    /// REVERIE its own SR and SPL, by goal viewpoints).
     pub fn score(&self) -> f64 {
-        self.means.sr + self.means.spl
+        match &self.reverie {
+            Some(m) => m.sr + m.spl,
+            None => self.means.sr + self.means.spl,
+        }
+    }
+
+    /// One line of headline numbers.
+    pub fn summary(&self) -> String {
+        match &self.reverie {
+            Some(m) => format!(
+                "{}: SR {:.1} SPL {:.1} OSR {:.1} RGS {:.1} RGSPL {:.1} TL {:.2} ({} episodes, {:.1} episodes/s)",
+                self.split, m.sr, m.spl, m.osr, m.rgs, m.rgspl, m.tl, self.episodes, self.episodes_per_s()
+            ),
+            None => format!(
+                "{}: SR {:.1} SPL {:.1} OSR {:.1} NE {:.2} nDTW {:.1} TL {:.2} ({} episodes, {:.1} episodes/s)",
+                self.split,
+                self.means.sr,
+                self.means.spl,
+                self.means.osr,
+                self.means.ne,
+                self.means.ndtw,
+                self.means.tl,
+                self.episodes,
+                self.episodes_per_s()
+            ),
+        }
     }
 }
 
@@ -61,6 +93,7 @@ pub fn evaluate(
         .collect();
     let started = Instant::now();
     let mut scores: Vec<R2rScores> = Vec::with_capacity(items.len());
+    let mut rev: Vec<ReverieScores> = Vec::new();
     let mut predictions = Vec::with_capacity(items.len());
     let mut rng = Rng::new(0);
     for chunk in items.chunks(batch.max(1)) {
@@ -73,15 +106,21 @@ pub fn evaluate(
             &mut rng,
             device,
         )?;
-        for (ep, item) in out.env.episodes().iter().zip(chunk) {
+        for ((ep, item), pred) in out.env.episodes().iter().zip(chunk).zip(out.pred_objs) {
             let g = &data.graphs[&item.scan];
-            scores.push(r2r_item(g, &flatten(ep.trajectory()), &item.path));
-            predictions.push(ep.prediction(None));
+            let p = flatten(ep.trajectory());
+            scores.push(r2r_item(g, &p, &item.path));
+            if let Some(t) = &item.target {
+                let hit = pred.as_deref() == Some(t.obj_id.as_str());
+                rev.push(reverie_item(g, &p, &item.path, &t.goals, hit));
+            }
+            predictions.push(ep.prediction(pred));
         }
     }
     Ok(EvalResult {
         split: split.to_string(),
         means: R2rMeans::of(&scores),
+        reverie: (data.task == Task::Reverie).then(|| ReverieMeans::of(&rev)),
         predictions,
         episodes: items.len(),
         seconds: started.elapsed().as_secs_f64(),

@@ -1,7 +1,9 @@
 //! Pretraining tasks (DESIGN §6): MLM on the text encoder, SAP (action
 //! prediction along ground-truth prefixes, every prefix of a path scored in
-//! one teacher-forced pass), and MRC on masked views when the features
-//! carry class logits. One task per step, drawn by the mix ratios.
+//! one teacher-forced pass), MRC on masked views when the features carry
+//! class logits (see [`super::mrc`]), and OG for REVERIE (object
+//! grounding at the end of a teacher-forced walk along the annotated path).
+//! One task per step, drawn by the mix ratios.
 
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
@@ -15,9 +17,9 @@ use crate::ops;
 use super::adapter::text_batch;
 use super::data::{NavData, NavItem};
 use super::rng::Rng;
-use super::rollout::{rollout, Feedback};
+use super::rollout::{rollout, rollout_og, Feedback, OgLoss};
 use super::runconfig::PretrainSection;
-use super::vocab::{CLS, MASK, PAD, SEP};
+use super::vocab::Specials;
 
 /// The navigation model plus the heads only pretraining uses.
 #[derive(Module, Debug)]
@@ -25,13 +27,23 @@ pub struct PretrainModel {
     pub nav: NavModel,
     /// Hidden -> vocabulary logits over the text encoder's outputs.
     pub mlm: Linear,
+    /// Hidden -> view class logits (MRC), when MRC is in the mix.
+    pub mrc: Option<Linear>,
 }
 
 impl PretrainModel {
-    pub fn new(nav: NavModel, hidden: usize, vocab: usize, device: &Device) -> Self {
+    /// `mrc_classes` > 0 adds the MRC head.
+    pub fn new(
+        nav: NavModel,
+        hidden: usize,
+        vocab: usize,
+        mrc_classes: usize,
+        device: &Device,
+    ) -> Self {
         PretrainModel {
             nav,
             mlm: LinearConfig::new(hidden, vocab).init(device),
+            mrc: (mrc_classes > 0).then(|| LinearConfig::new(hidden, mrc_classes).init(device)),
         }
     }
 }
@@ -40,6 +52,8 @@ impl PretrainModel {
 pub enum PretrainTask {
     Mlm,
     Sap,
+    Og,
+    Mrc,
 }
 
 impl PretrainTask {
@@ -47,45 +61,53 @@ impl PretrainTask {
         match self {
             PretrainTask::Mlm => "mlm",
             PretrainTask::Sap => "sap",
+            PretrainTask::Og => "og",
+            PretrainTask::Mrc => "mrc",
         }
     }
 }
 
-/// The task of a step, by mix ratio. MRC and OG need view logits and object
-/// features, which the in-process synthetic data does not carry; their
-/// ratios are refused by [`check_tasks`].
+/// The task of a step, by mix ratio (OG and MRC last, so mixes without
+/// them draw as before).
 pub fn draw_task(cfg: &PretrainSection, rng: &mut Rng) -> PretrainTask {
-    match rng.weighted(&[cfg.mlm, cfg.sap]) {
+    match rng.weighted(&[cfg.mlm, cfg.sap, cfg.og, cfg.mrc]) {
         0 => PretrainTask::Mlm,
-        _ => PretrainTask::Sap,
+        1 => PretrainTask::Sap,
+        2 => PretrainTask::Og,
+        _ => PretrainTask::Mrc,
     }
 }
 
-pub fn check_tasks(cfg: &PretrainSection, file: &str) -> Result<(), CosmoError> {
-    for (k, w) in [("pretrain.mrc", cfg.mrc), ("pretrain.og", cfg.og)] {
-        if w > 0.0 {
-            return Err(CosmoError::Config {
-                file: file.into(),
-                key: k.into(),
-                detail: "this task needs view logits / object features, which in-process synthetic data does not carry: set it to 0".into(),
-            });
-        }
+/// `logit_dim`: width of the features' class logits (MRC needs them).
+pub fn check_tasks(cfg: &PretrainSection, file: &str, logit_dim: usize) -> Result<(), CosmoError> {
+    if cfg.mrc > 0.0 && logit_dim == 0 {
+        return Err(CosmoError::Config {
+            file: file.into(),
+            key: "pretrain.mrc".into(),
+            detail: "MRC needs view features with class logits (synthetic `data.synth.logit_dim` > 0, or a 768+1000 feature file): set it to 0 or use such features".into(),
+        });
     }
-    if cfg.mlm + cfg.sap <= 0.0 {
+    if cfg.mlm + cfg.sap + cfg.og + cfg.mrc <= 0.0 {
         return Err(CosmoError::Config {
             file: file.into(),
             key: "pretrain".into(),
-            detail: "mlm or sap needs a positive ratio".into(),
+            detail: "mlm, sap, og or mrc needs a positive ratio".into(),
         });
     }
     Ok(())
 }
 
 /// BERT masking: 15% of the word tokens (at least one), of which 80% become
-/// [MASK], 10% a random word, 10% stay; returns (inputs, labels or -1).
-pub fn mask_tokens(tokens: &[u32], vocab: usize, rng: &mut Rng) -> (Vec<u32>, Vec<i64>) {
+/// [MASK], 10% a random word (ids `sp.first_word..vocab`), 10% stay;
+/// returns (inputs, labels or -1).
+pub fn mask_tokens(
+    tokens: &[u32],
+    vocab: usize,
+    sp: Specials,
+    rng: &mut Rng,
+) -> (Vec<u32>, Vec<i64>) {
     let words: Vec<usize> = (0..tokens.len())
-        .filter(|&i| ![CLS, SEP, PAD].contains(&tokens[i]))
+        .filter(|&i| !sp.is_marker(tokens[i]))
         .collect();
     let mut chosen: Vec<usize> = words
         .iter()
@@ -101,9 +123,10 @@ pub fn mask_tokens(tokens: &[u32], vocab: usize, rng: &mut Rng) -> (Vec<u32>, Ve
         labels[i] = tokens[i] as i64;
         let u = rng.uniform();
         if u < 0.8 {
-            inputs[i] = MASK;
+            inputs[i] = sp.mask;
         } else if u < 0.9 {
-            inputs[i] = (5 + rng.below(vocab.saturating_sub(5).max(1))) as u32;
+            let first = sp.first_word as usize;
+            inputs[i] = (first + rng.below(vocab.saturating_sub(first).max(1))) as u32;
         }
     }
     (inputs, labels)
@@ -114,15 +137,16 @@ pub fn mlm_loss(
     model: &PretrainModel,
     items: &[&NavItem],
     vocab: usize,
+    sp: Specials,
     rng: &mut Rng,
     device: &Device,
 ) -> Tensor<1> {
     let masked: Vec<(Vec<u32>, Vec<i64>)> = items
         .iter()
-        .map(|it| mask_tokens(&it.tokens, vocab, rng))
+        .map(|it| mask_tokens(&it.tokens, vocab, sp, rng))
         .collect();
     let inputs: Vec<&[u32]> = masked.iter().map(|(i, _)| i.as_slice()).collect();
-    let text = text_batch(&inputs);
+    let text = text_batch(&inputs, sp.pad);
     let (b, l) = (text.batch, text.len);
     let mut labels = vec![0i64; b * l];
     let mut weights = vec![0f32; b * l];
@@ -172,6 +196,34 @@ pub fn sap_loss(
     let acc = r.agree as f64 / r.decisions.max(1) as f64;
     Ok((
         r.loss.unwrap_or_else(|| Tensor::<1>::zeros([1], device)),
+        acc,
+    ))
+}
+
+/// OG loss: a teacher-forced walk to the path's end (REVERIE items as
+/// [`super::reverie::along_path`] sets them), the target's cross-entropy
+/// over the final viewpoint's objects; returns it with the accuracy.
+pub fn og_loss(
+    model: &PretrainModel,
+    data: &NavData,
+    items: &[&NavItem],
+    max_actions: usize,
+    rng: &mut Rng,
+    device: &Device,
+) -> Result<(Tensor<1>, f64), CosmoError> {
+    let r = rollout_og(
+        &model.nav,
+        data,
+        items,
+        Feedback::Teacher,
+        max_actions,
+        OgLoss::AtStop,
+        rng,
+        device,
+    )?;
+    let acc = r.og_correct as f64 / r.og_targets.max(1) as f64;
+    Ok((
+        r.og_loss.unwrap_or_else(|| Tensor::<1>::zeros([1], device)),
         acc,
     ))
 }

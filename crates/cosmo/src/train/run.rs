@@ -2,10 +2,12 @@
 //! fine-tuning with validation and best-checkpoint selection, and the
 //! files it leaves in `run.out_dir`:
 //!
-//! - `world/`               the synthetic dataset folder (connectivity, R2R, synth.json)
+//! - `world/`               synthetic data only: the dataset folder (connectivity, R2R or
+//!                          REVERIE with BBoxes.json, synth.json)
 //! - `log.jsonl`            one record per logged step and per validation
 //! - `pretrain_last.*`      pretraining checkpoint (model + heads + optimizer)
-//! - `last.*`, `best.*`     fine-tuning checkpoints (best by SR + SPL on the first eval split)
+//! - `last.*`, `best.*`     fine-tuning checkpoints (best by SR + SPL on the first eval split;
+//!                          REVERIE: its SR + SPL by goal viewpoints)
 //! - `config.toml`          the effective config
 
 use std::path::{Path, PathBuf};
@@ -20,31 +22,62 @@ use crate::error::CosmoError;
 use crate::model::NavModel;
 
 use super::checkpoint::atomic_write;
-use super::data::{NavData, NavItem};
+use super::data::{FilesOptions, NavData, NavItem};
 use super::evaluate::{evaluate, EvalResult};
 use super::log::JsonlLog;
-use super::pretrain::{check_tasks, draw_task, mlm_loss, sap_loss, PretrainModel, PretrainTask};
+use super::mrc::mrc_loss;
+use super::pretrain::{
+    check_tasks, draw_task, mlm_loss, og_loss, sap_loss, PretrainModel, PretrainTask,
+};
+use super::reverie::{along_path, finetune_draw};
 use super::rng::{purpose, DataOrder, Rng};
-use super::rollout::{rollout, Feedback};
-use super::runconfig::RunConfig;
+use super::rollout::{rollout_og, Feedback, OgLoss};
+use super::runconfig::{RunConfig, Task};
 use super::trainer::{run_phase, save_state, PhaseSpec, PhaseSummary, StepInfo, TrainerState};
 
-/// Builds the run's data; for synthetic data also fixes the model's vocab
-/// to the word vocabulary's size (returned config is the effective one).
+/// Builds the run's data by `data.source`: a synthetic world generated
+/// in-process (written to `run.out_dir/world/`), or the dataset folder
+/// `data.dir`. Fixes the model's vocab to the data's vocabulary size (the
+/// word vocabulary's, or BERT's for folders); the returned config is the
+/// effective one.
 pub fn prepare(cfg: &RunConfig) -> Result<(RunConfig, NavData), CosmoError> {
-    if cfg.data.source != "synthetic" {
-        return Err(CosmoError::Config {
-            file: "<run config>".into(),
-            key: "data.source".into(),
-            detail: "only \"synthetic\" is wired to training in this build (real HDF5 features: see the README's gaps)".into(),
-        });
-    }
-    let world = synth::generate(&cfg.data.synth.to_synth());
-    let data = NavData::from_synth(
-        &world,
-        &cfg.run.out_dir.join("world"),
-        cfg.data.max_instr_len,
-    )?;
+    let d = &cfg.data;
+    let data = match d.source.as_str() {
+        "synthetic" => {
+            let world = synth::generate(&d.synth.to_synth());
+            NavData::from_synth_task(
+                &world,
+                &cfg.run.out_dir.join("world"),
+                d.max_instr_len,
+                cfg.run.task,
+            )?
+        }
+        "files" => {
+            let dir = d.dir.as_ref().ok_or_else(|| CosmoError::Config {
+                file: "<run config>".into(),
+                key: "data.dir".into(),
+                detail: "a dataset folder is required when data.source = \"files\"".into(),
+            })?;
+            NavData::from_files_task(
+                dir,
+                &FilesOptions {
+                    max_len: d.max_instr_len,
+                    vocab: d.vocab.clone(),
+                    view_features: d.view_features.clone(),
+                    feature_dim: d.feature_dim,
+                    model_feat_dim: Some(cfg.model.feat_dim),
+                },
+                cfg.run.task,
+            )?
+        }
+        other => {
+            return Err(CosmoError::Config {
+                file: "<run config>".into(),
+                key: "data.source".into(),
+                detail: format!("expected \"synthetic\" or \"files\", got \"{other}\""),
+            })
+        }
+    };
     let mut eff = cfg.clone();
     eff.model.vocab = data.vocab.len();
     Ok((eff, data))
@@ -80,13 +113,21 @@ pub fn pretrain(
     log: &mut JsonlLog,
 ) -> Result<(NavModel, PhaseSummary), CosmoError> {
     let p = &cfg.pretrain;
-    check_tasks(p, "<run config>")?;
+    check_tasks(p, "<run config>", data.logit_dim())?;
+    if p.og > 0.0 && data.task != Task::Reverie {
+        return Err(CosmoError::Config {
+            file: "<run config>".into(),
+            key: "pretrain.og".into(),
+            detail: "the OG task needs REVERIE data (run.task = \"reverie\")".into(),
+        });
+    }
     let device = train_device();
     device.seed(Rng::stream(cfg.run.seed, purpose::INIT, 0).next_u64());
     let model = PretrainModel::new(
         cfg.model.init(&device),
         cfg.model.hidden,
         cfg.model.vocab,
+        if p.mrc > 0.0 { data.logit_dim() } else { 0 },
         &device,
     );
     let train = data.split("train")?;
@@ -112,11 +153,12 @@ pub fn pretrain(
         opts.resume,
         log,
         |m: &PretrainModel, step, rng| {
-            let items: Vec<&NavItem> = order
+            let owned: Vec<NavItem> = order
                 .batch(step, p.batch)
                 .into_iter()
-                .map(|i| &train[i])
+                .map(|i| along_path(&train[i]))
                 .collect();
+            let items: Vec<&NavItem> = owned.iter().collect();
             let task = draw_task(p, &mut Rng::stream(cfg.run.seed, purpose::TASK, step));
             let mut info = StepInfo {
                 samples: items.len(),
@@ -124,10 +166,21 @@ pub fn pretrain(
             };
             info.fields.insert("task".into(), json!(task.name()));
             let loss = match task {
-                PretrainTask::Mlm => mlm_loss(m, &items, vocab, rng, &device),
+                PretrainTask::Mlm => mlm_loss(m, &items, vocab, data.specials, rng, &device),
                 PretrainTask::Sap => {
                     let (l, acc) = sap_loss(m, data, &items, max_actions, rng, &device)?;
                     info.fields.insert("sap_acc".into(), json!(acc));
+                    l
+                }
+                PretrainTask::Og => {
+                    let (l, acc) = og_loss(m, data, &items, max_actions, rng, &device)?;
+                    info.fields.insert("og_acc".into(), json!(acc));
+                    l
+                }
+                PretrainTask::Mrc => {
+                    let head = m.mrc.as_ref().expect("the MRC head exists when mrc > 0");
+                    let (l, acc) = mrc_loss(&m.nav, head, data, &items, rng, &device)?;
+                    info.fields.insert("mrc_acc".into(), json!(acc));
                     l
                 }
             };
@@ -139,7 +192,14 @@ pub fn pretrain(
 }
 
 fn eval_fields(r: &EvalResult) -> Value {
-    json!({"sr": r.means.sr, "spl": r.means.spl, "osr": r.means.osr, "ne": r.means.ne, "tl": r.means.tl, "episodes": r.episodes, "episodes_per_s": r.episodes_per_s()})
+    match &r.reverie {
+        Some(m) => {
+            json!({"sr": m.sr, "spl": m.spl, "osr": m.osr, "rgs": m.rgs, "rgspl": m.rgspl, "ne": r.means.ne, "tl": m.tl, "episodes": r.episodes, "episodes_per_s": r.episodes_per_s()})
+        }
+        None => {
+            json!({"sr": r.means.sr, "spl": r.means.spl, "osr": r.means.osr, "ne": r.means.ne, "tl": r.means.tl, "episodes": r.episodes, "episodes_per_s": r.episodes_per_s()})
+        }
+    }
 }
 
 /// DAgger fine-tuning from `init` (or a fresh model).
@@ -163,6 +223,8 @@ pub fn finetune(
     let train = data.split("train")?;
     let mut order = DataOrder::new(cfg.run.seed ^ 0xF1, train.len());
     let best_base = cfg.run.out_dir.join("best");
+    let reverie = data.task == Task::Reverie;
+    let endpoint_seed = cfg.run.seed ^ 0xF1;
     let spec = PhaseSpec {
         phase: "finetune",
         steps: f.steps,
@@ -183,32 +245,51 @@ pub fn finetune(
         opts.resume,
         log,
         |m: &NavModel, step, rng| {
-            let items: Vec<&NavItem> = order
+            let picked: Vec<&NavItem> = order
                 .batch(step, f.batch)
                 .into_iter()
                 .map(|i| &train[i])
                 .collect();
-            let tf = rollout(
+            // REVERIE: a fresh endpoint per draw; R2R items pass unchanged.
+            let owned = finetune_draw(data, &picked, endpoint_seed, step);
+            let items: Vec<&NavItem> = owned.iter().collect();
+            let og = if reverie && m.og_head.is_some() && f.og_weight > 0.0 {
+                OgLoss::AtGoals
+            } else {
+                OgLoss::Off
+            };
+            let tf = rollout_og(
                 m,
                 data,
                 &items,
                 Feedback::Teacher,
                 f.max_actions,
+                og,
                 rng,
                 &device,
             )?;
-            let sp = rollout(
+            let sp = rollout_og(
                 m,
                 data,
                 &items,
                 Feedback::Sample,
                 f.max_actions,
+                og,
                 rng,
                 &device,
             )?;
             let zero = || Tensor::<1>::zeros([1], &device);
-            let loss = tf.loss.unwrap_or_else(zero) * f.teacher_weight
+            let mut loss = tf.loss.unwrap_or_else(zero) * f.teacher_weight
                 + sp.loss.unwrap_or_else(zero) * f.sample_weight;
+            // DUET weights each rollout's OG loss as its navigation loss.
+            for (l, w) in [
+                (&tf.og_loss, f.teacher_weight),
+                (&sp.og_loss, f.sample_weight),
+            ] {
+                if let Some(l) = l {
+                    loss = loss + l.clone() * (w * f.og_weight);
+                }
+            }
             let mut info = StepInfo {
                 samples: 2 * items.len(),
                 fields: Map::new(),
@@ -221,6 +302,14 @@ pub fn finetune(
                 "sample_acc".into(),
                 json!(sp.agree as f64 / sp.decisions.max(1) as f64),
             );
+            if og != OgLoss::Off {
+                let targets = tf.og_targets + sp.og_targets;
+                info.fields.insert(
+                    "og_acc".into(),
+                    json!((tf.og_correct + sp.og_correct) as f64 / targets.max(1) as f64),
+                );
+                info.fields.insert("og_targets".into(), json!(targets));
+            }
             Ok((loss, info))
         },
         |m: &NavModel, step, extra: &mut Value, progress| {
@@ -237,14 +326,18 @@ pub fn finetune(
                     f.max_actions,
                     &eval_device,
                 )?;
-                progress.println(&format!(
-                    "  step {step} {split}: SR {:.1} SPL {:.1} OSR {:.1} NE {:.2} ({:.1} episodes/s)",
-                    r.means.sr,
-                    r.means.spl,
-                    r.means.osr,
-                    r.means.ne,
-                    r.episodes_per_s()
-                ));
+                if r.reverie.is_some() {
+                    progress.println(&format!("  step {step} {}", r.summary()));
+                } else {
+                    progress.println(&format!(
+                        "  step {step} {split}: SR {:.1} SPL {:.1} OSR {:.1} NE {:.2} ({:.1} episodes/s)",
+                        r.means.sr,
+                        r.means.spl,
+                        r.means.osr,
+                        r.means.ne,
+                        r.episodes_per_s()
+                    ));
+                }
                 fields.insert(split.clone(), eval_fields(&r));
                 results.push(r);
             }

@@ -91,9 +91,18 @@ pub struct DataSection {
     /// "synthetic" (generated in-process from `[data.synth]`) or "files"
     /// (a dataset folder: connectivity, annotations, HDF5 features).
     pub source: String,
+    /// The dataset folder (DUET layout) when `source = "files"`.
     pub dir: Option<PathBuf>,
     /// Longest instruction in tokens, [CLS] and [SEP] included.
     pub max_instr_len: usize,
+    /// Files: BERT `vocab.txt` or `tokenizer.json`, to tokenise annotations
+    /// without DUET's `instr_encodings` (and to size the embedding table).
+    pub vocab: Option<PathBuf>,
+    /// Files: the view-feature HDF5, relative to `dir` (default `features/views.hdf5`).
+    pub view_features: Option<PathBuf>,
+    /// Files: feature columns used, the first ones of the file's 768
+    /// (ImageNet logits after them are never features); default 768.
+    pub feature_dim: Option<usize>,
     pub synth: SynthSection,
 }
 
@@ -103,6 +112,9 @@ impl Default for DataSection {
             source: "synthetic".into(),
             dir: None,
             max_instr_len: 80,
+            vocab: None,
+            view_features: None,
+            feature_dim: None,
             synth: SynthSection::default(),
         }
     }
@@ -291,6 +303,17 @@ impl RunConfig {
                 "a dataset folder is required when data.source = \"files\"".into(),
             ));
         }
+        if let Some(d) = self.data.feature_dim {
+            if self.data.source == "files" && d != self.model.feat_dim {
+                return Err((
+                    "model.feat_dim",
+                    format!(
+                        "{} but data.feature_dim = {d}: expected them equal",
+                        self.model.feat_dim
+                    ),
+                ));
+            }
+        }
         if self.data.source == "synthetic" && self.data.synth.feature_dim != self.model.feat_dim {
             return Err((
                 "model.feat_dim",
@@ -335,6 +358,21 @@ impl RunConfig {
                 "pretrain.og",
                 "the OG task needs model.og_head = true".into(),
             ));
+        }
+        if p.og > 0.0 && self.run.task != Task::Reverie {
+            return Err((
+                "pretrain.og",
+                "the OG task needs REVERIE data: set run.task = \"reverie\"".into(),
+            ));
+        }
+        if self.run.task == Task::Reverie && !self.model.og_head {
+            return Err((
+                "model.og_head",
+                "REVERIE runs ground objects: expected model.og_head = true".into(),
+            ));
+        }
+        if self.finetune.og_weight < 0.0 || !self.finetune.og_weight.is_finite() {
+            return Err(("finetune.og_weight", "expected a finite value >= 0".into()));
         }
         if self.finetune.max_actions == 0 {
             return Err(("finetune.max_actions", "expected at least 1".into()));
