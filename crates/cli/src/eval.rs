@@ -19,29 +19,24 @@ pub struct Args {
     /// Write the predictions here in the official leaderboard format.
     #[arg(long)]
     pub submit: Option<PathBuf>,
+    /// Also evaluate with every episode given another episode's instruction
+    /// (the unimodal "no language" ablation): how much the agent relies on
+    /// the instruction is the gap between the two lines.
+    #[arg(long)]
+    pub swap_instructions: bool,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let cfg = RunConfig::from_toml_file(&a.config)?;
-    let (cfg, data) = prepare(&cfg)?;
+    let (cfg, mut data) = prepare(&cfg)?;
     let r = eval_checkpoint(&cfg, &data, &a.checkpoint, &a.split)?;
     // REVERIE: predictions carry predObjId (the best OG score at the final
     // viewpoint), written by `write_official` below.
-    if r.reverie.is_some() {
-        println!("{}", r.summary());
-    } else {
-        println!(
-        "{}: SR {:.1} SPL {:.1} OSR {:.1} NE {:.2} nDTW {:.1} TL {:.2} ({} episodes, {:.1} episodes/s)",
-        r.split,
-        r.means.sr,
-        r.means.spl,
-        r.means.osr,
-        r.means.ne,
-        r.means.ndtw,
-        r.means.tl,
-        r.episodes,
-        r.episodes_per_s()
-    );
+    println!("{}", r.summary());
+    if a.swap_instructions {
+        data.swap_instructions(&a.split)?;
+        let s = eval_checkpoint(&cfg, &data, &a.checkpoint, &a.split)?;
+        println!("swapped instructions: {}", s.summary());
     }
     if let Some(p) = &a.submit {
         vln::preds::write_official(p, &r.predictions)?;

@@ -88,11 +88,12 @@ pub fn layer_norm<const D: usize>(ln: &LayerNorm, x: Tensor<D>) -> Tensor<D> {
 }
 
 /// softmax(logits * scale + mask_add) over the last dim, mask_add
-/// broadcasting on the other dims; fused for f32 (see [`crate::fused`]).
+/// broadcasting on the other dims: burn's composed ops (the fused kernel,
+/// `crate::fused::masked_softmax_fused`, is not wired in; see there why).
 pub fn masked_softmax<const D: usize>(
     logits: Tensor<D>,
     scale: f64,
     mask_add: Tensor<D>,
 ) -> Tensor<D> {
-    crate::fused::masked_softmax(logits, scale, mask_add)
+    crate::fused::composed_masked_softmax(logits, scale, mask_add)
 }

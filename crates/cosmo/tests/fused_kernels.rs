@@ -295,7 +295,7 @@ fn masked_softmax_matches_composed() {
             }
             assert_close(
                 &format!("p {what}"),
-                &host(fused::masked_softmax(x, scale, m)),
+                &host(fused::masked_softmax_fused(x, scale, m)),
                 &want,
             );
 
@@ -305,7 +305,7 @@ fn masked_softmax_matches_composed() {
                 let x = tensor(xv.clone(), [b, h, q, s], &dev).require_grad();
                 let m = tensor(mv.clone(), [b, 1, 1, s], &dev);
                 let p = if fused_op {
-                    fused::masked_softmax(x.clone(), scale, m)
+                    fused::masked_softmax_fused(x.clone(), scale, m)
                 } else {
                     fused::composed_masked_softmax(x.clone(), scale, m)
                 };
@@ -335,7 +335,7 @@ fn masked_softmax_bias_gradient_matches_composed() {
         let bias = tensor(bv.clone(), [b, 1, q, s], &dev).require_grad();
         let add = tensor(mv.clone(), [b, 1, 1, s], &dev) + bias.clone();
         let p = if fused_op {
-            fused::masked_softmax(x.clone(), 0.5, add)
+            fused::masked_softmax_fused(x.clone(), 0.5, add)
         } else {
             fused::composed_masked_softmax(x.clone(), 0.5, add)
         };

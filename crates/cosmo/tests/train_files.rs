@@ -463,3 +463,31 @@ fn files_preset_parses() {
     let back = RunConfig::from_toml_str(&cfg.to_toml(), "config.toml").unwrap();
     assert_eq!(back.data, cfg.data);
 }
+
+#[test]
+fn swapped_instructions_move_between_episodes_only() {
+    let t = Tmp::new("swap");
+    let mut data = NavData::from_synth(&world(), &t.0, 60).unwrap();
+    let before = data.split("val_unseen").unwrap().to_vec();
+    data.swap_instructions("val_unseen").unwrap();
+    let after = data.split("val_unseen").unwrap();
+    let n = before.len();
+    assert!(n >= 4);
+    for (k, (b, a)) in before.iter().zip(after).enumerate() {
+        assert_eq!(
+            (&a.instr_id, &a.path, &a.goals),
+            (&b.instr_id, &b.path, &b.goals)
+        );
+        assert_eq!(a.tokens, before[(k + n / 2) % n].tokens);
+    }
+    let moved = before
+        .iter()
+        .zip(after)
+        .filter(|(b, a)| a.tokens != b.tokens)
+        .count();
+    assert!(
+        moved * 10 >= n * 9,
+        "{moved} of {n} episodes got another instruction"
+    );
+    assert!(data.swap_instructions("nope").is_err());
+}

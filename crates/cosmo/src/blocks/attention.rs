@@ -72,7 +72,7 @@ impl MultiHeadAttention {
         let k = split(ops::linear(&self.key, kv.clone()), sk);
         let v = split(ops::linear(&self.value, kv), sk);
         // The bias joins the [B,1,1,Sk] mask as one [B,1,Sq,Sk] additive
-        // term (H times smaller than the logits), fused with the scaling.
+        // term (H times smaller than the logits).
         let add = match bias {
             Some(bias) => mask_add + bias.unsqueeze_dim::<4>(1),
             None => mask_add,

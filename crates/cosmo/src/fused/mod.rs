@@ -66,9 +66,21 @@ pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     Tensor::from_dispatch(Dispatch::fused_gelu(x.into_dispatch()))
 }
 
-/// softmax(x * scale + mask_add) over the last dim. `mask_add` broadcasts to
-/// x on every dim but the last, which must match (else composed ops).
-pub fn masked_softmax<const D: usize>(x: Tensor<D>, scale: f64, mask_add: Tensor<D>) -> Tensor<D> {
+/// softmax(x * scale + mask_add) over the last dim through the fused op (with
+/// its hand-written backward) where it applies; `mask_add` broadcasts to x on
+/// every dim but the last, which must match (else composed ops).
+///
+/// Not used by the networks yet: wired into attention, it made a demo-sized
+/// fine-tuning run (D = 64, 4 heads) 1.9x slower overall, with matmul time
+/// up about 8x for a reason not yet found, while it saved 6-9% of a
+/// paper-sized training step. Attention uses [`composed_masked_softmax`]
+/// until that is understood; this stays, tested, for the fused attention
+/// kernel that is the next step.
+pub fn masked_softmax_fused<const D: usize>(
+    x: Tensor<D>,
+    scale: f64,
+    mask_add: Tensor<D>,
+) -> Tensor<D> {
     let (dx, dm) = (x.dims(), mask_add.dims());
     let fits = dm[D - 1] == dx[D - 1] && (0..D).all(|i| dm[i] == dx[i] || dm[i] == 1);
     if !fits || !f32s(&[x.dtype(), mask_add.dtype()]) {

@@ -203,14 +203,7 @@ impl NavData {
         if task == Task::Reverie {
             return super::reverie::from_synth(world, dir, max_len);
         }
-        let conn_dir = dir.join("connectivity");
-        for (h, house) in world.houses.iter().enumerate() {
-            let text = synth::write::connectivity_json(world, h).to_string();
-            atomic_write(
-                &conn_dir.join(format!("{}_connectivity.json", house.scan)),
-                text.as_bytes(),
-            )?;
-        }
+        let conn_dir = write_synth_connectivity(world, dir)?;
         let vocab = WordVocab::build(
             world
                 .r2r_split(Split::Train)
@@ -657,6 +650,21 @@ impl NavData {
         }
     }
 
+    /// Gives every episode of `split` the instruction of the episode half
+    /// the split away (its tokens; paths, goals and targets stay): the
+    /// unimodal ablation of Thomason et al. (2019). An agent that follows
+    /// the language loses most of its success under it.
+    pub fn swap_instructions(&mut self, split: &str) -> Result<(), CosmoError> {
+        self.split(split)?;
+        let items = self.splits.get_mut(split).expect("checked above");
+        let n = items.len();
+        let tokens: Vec<Vec<u32>> = items.iter().map(|it| it.tokens.clone()).collect();
+        for (k, it) in items.iter_mut().enumerate() {
+            it.tokens = tokens[(k + n / 2) % n].clone();
+        }
+        Ok(())
+    }
+
     /// Width of the views' class logits (0: none; MRC needs them).
     pub fn logit_dim(&self) -> usize {
         match &self.features {
@@ -705,6 +713,23 @@ impl NavData {
             goals: item.goals.iter().map(|&v| g.id(v).to_string()).collect(),
         }
     }
+}
+
+/// Writes a synthetic world's connectivity files under `dir/connectivity`
+/// (so the environment loads them as it loads real scans); returns that folder.
+pub(crate) fn write_synth_connectivity(
+    world: &SynthWorld,
+    dir: &Path,
+) -> Result<PathBuf, CosmoError> {
+    let conn_dir = dir.join("connectivity");
+    for (h, house) in world.houses.iter().enumerate() {
+        let text = synth::write::connectivity_json(world, h).to_string();
+        atomic_write(
+            &conn_dir.join(format!("{}_connectivity.json", house.scan)),
+            text.as_bytes(),
+        )?;
+    }
+    Ok(conn_dir)
 }
 
 /// Every viewpoint's 36 x feature_dim view rows of a synthetic world, and

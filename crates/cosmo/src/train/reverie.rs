@@ -22,14 +22,7 @@ use super::vocab::WordVocab;
 
 /// The REVERIE side of [`NavData::from_synth_task`].
 pub fn from_synth(world: &SynthWorld, dir: &Path, max_len: usize) -> Result<NavData, CosmoError> {
-    let conn_dir = dir.join("connectivity");
-    for (h, house) in world.houses.iter().enumerate() {
-        let text = synth::write::connectivity_json(world, h).to_string();
-        atomic_write(
-            &conn_dir.join(format!("{}_connectivity.json", house.scan)),
-            text.as_bytes(),
-        )?;
-    }
+    let conn_dir = super::data::write_synth_connectivity(world, dir)?;
     let vocab = WordVocab::build(
         world
             .reverie_split(Split::Train)
