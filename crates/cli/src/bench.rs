@@ -93,16 +93,7 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
     cfg.finetune.eval_every = 0;
     cfg.finetune.eval_splits.truncate(1);
     let (cfg, data) = prepare(&cfg)?;
-    let out = train(
-        &cfg,
-        &data,
-        &RunOptions {
-            resume: false,
-            quiet: true,
-            no_checkpoints: true,
-            stop_after: None,
-        },
-    );
+    let out = train(&cfg, &data, &RunOptions::scratch());
     let _ = std::fs::remove_dir_all(&dir);
     let out = out?;
     let pre = out.pretrain.as_ref().map(|p| p.samples_per_s());

@@ -6,6 +6,9 @@
 
 use std::path::{Path, PathBuf};
 
+mod common;
+use common::Tmp;
+
 use cosmo::train::data::{FilesOptions, NavData};
 use cosmo::train::run::{eval_checkpoint, prepare, train, RunOptions};
 use cosmo::train::runconfig::RunConfig;
@@ -34,25 +37,6 @@ fn world() -> SynthWorld {
     })
 }
 
-/// A temp folder removed when dropped (also when the test panics).
-struct Tmp(PathBuf);
-
-impl Tmp {
-    fn new(name: &str) -> Self {
-        let d =
-            std::env::temp_dir().join(format!("cosmo_train_files_{name}_{}", std::process::id()));
-        std::fs::remove_dir_all(&d).ok();
-        std::fs::create_dir_all(&d).unwrap();
-        Tmp(d)
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        std::fs::remove_dir_all(&self.0).ok();
-    }
-}
-
 fn tokenizer() -> InstrTokenizer {
     InstrTokenizer::from_vocab(vocab_path())
         .unwrap()
@@ -70,7 +54,7 @@ fn opts(vocab: bool) -> FilesOptions {
 
 #[test]
 fn folder_reads_back_as_the_in_process_world() {
-    let tmp = Tmp::new("oracle");
+    let tmp = Tmp::new("files_oracle");
     let w = world();
     let tok = tokenizer();
     // DUET's preprocessed layout (instr_encodings) and raw R2R (text only).
@@ -174,7 +158,7 @@ fn folder_reads_back_as_the_in_process_world() {
 /// Truncation keeps [SEP] last.
 #[test]
 fn long_instructions_are_cut_keeping_sep() {
-    let tmp = Tmp::new("trunc");
+    let tmp = Tmp::new("files_trunc");
     let w = world();
     write_world(&w, &tmp.0, Some(&tokenizer())).unwrap();
     let d = NavData::from_files(
@@ -236,7 +220,7 @@ optim = {{ lr = 1e-3, warmup = 0, weight_decay = 0.0, grad_clip = 5.0 }}
 
 #[test]
 fn short_run_on_a_folder_trains_and_evaluates() {
-    let tmp = Tmp::new("run");
+    let tmp = Tmp::new("files_run");
     let w = world();
     let data_dir = tmp.0.join("data");
     // Raw R2R text: tokenised with data.vocab.
@@ -297,7 +281,7 @@ fn err_text<T>(r: Result<T, cosmo::error::CosmoError>) -> String {
 
 #[test]
 fn missing_pieces_and_mismatches_are_named() {
-    let tmp = Tmp::new("errors");
+    let tmp = Tmp::new("files_errors");
     // source = "files" without dir: the config parser and prepare both refuse.
     let e = RunConfig::from_toml_str("[data]\nsource = \"files\"\n", "nodir.toml").unwrap_err();
     let e = e.to_string();
@@ -381,7 +365,7 @@ fn missing_pieces_and_mismatches_are_named() {
 /// never features; `data.feature_dim = 768` takes the first 768 columns.
 #[test]
 fn logit_columns_are_not_features() {
-    let tmp = Tmp::new("logits");
+    let tmp = Tmp::new("files_logits");
     let w = world();
     write_world(&w, &tmp.0, Some(&tokenizer())).unwrap();
     let synth = NavData::from_synth(&w, &tmp.0.join("synth"), MAX_LEN).unwrap();
@@ -466,7 +450,7 @@ fn files_preset_parses() {
 
 #[test]
 fn swapped_instructions_move_between_episodes_only() {
-    let t = Tmp::new("swap");
+    let t = Tmp::new("files_swap");
     let mut data = NavData::from_synth(&world(), &t.0, 60).unwrap();
     let before = data.split("val_unseen").unwrap().to_vec();
     data.swap_instructions("val_unseen").unwrap();

@@ -1,7 +1,10 @@
 //! MRC pretraining: the class logits reach the data apart from the
 //! features, the task is refused without them, and the loss learns.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
+
+mod common;
+use common::Tmp;
 
 use cosmo::train::data::NavData;
 use cosmo::train::pretrain::check_tasks;
@@ -11,18 +14,6 @@ use vln::synth::{self, SynthConfig};
 
 /// Model init draws from burn's process-wide RNG: one training test at a time.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-struct Tmp(PathBuf);
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        std::fs::remove_dir_all(&self.0).ok();
-    }
-}
-fn tmp(name: &str) -> Tmp {
-    let d = std::env::temp_dir().join(format!("cosmo_train_mrc_{name}_{}", std::process::id()));
-    std::fs::remove_dir_all(&d).ok();
-    Tmp(d)
-}
 
 fn synth_config(logit_dim: usize) -> SynthConfig {
     SynthConfig {
@@ -40,7 +31,7 @@ fn synth_config(logit_dim: usize) -> SynthConfig {
 
 #[test]
 fn logits_are_the_columns_after_the_features() {
-    let t = tmp("columns");
+    let t = Tmp::new("mrc_columns");
     let w = synth::generate(&synth_config(24));
     let data = NavData::from_synth(&w, &t.0, 40).unwrap();
     assert_eq!(data.logit_dim(), 24);
@@ -109,7 +100,7 @@ optim = {{ lr = 1e-4, warmup = 0, weight_decay = 0.0, grad_clip = 5.0 }}
 
 #[test]
 fn mrc_is_refused_without_logits() {
-    let t = tmp("refused");
+    let t = Tmp::new("mrc_refused");
     let cfg = config(&t.0, 0, 5);
     let err = check_tasks(&cfg.pretrain, "mrc.toml", 0)
         .unwrap_err()
@@ -127,19 +118,9 @@ fn mrc_is_refused_without_logits() {
 #[test]
 fn mrc_loss_learns_the_view_classes() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let t = tmp("learns");
+    let t = Tmp::new("mrc_learns");
     let (cfg, data) = prepare(&config(&t.0, 24, 80)).unwrap();
-    train(
-        &cfg,
-        &data,
-        &RunOptions {
-            resume: false,
-            quiet: true,
-            no_checkpoints: true,
-            stop_after: None,
-        },
-    )
-    .unwrap();
+    train(&cfg, &data, &RunOptions::scratch()).unwrap();
     let log = cosmo::train::log::JsonlLog::read(&t.0.join("log.jsonl"));
     let (loss, acc): (Vec<f64>, Vec<f64>) = log
         .iter()

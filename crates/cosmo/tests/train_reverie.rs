@@ -4,6 +4,9 @@
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
+mod common;
+use common::Tmp;
+
 use cosmo::train::adapter::step_inputs_objects;
 use cosmo::train::data::NavData;
 use cosmo::train::reverie::finetune_draw;
@@ -19,18 +22,6 @@ use vln::synth::{self, SynthConfig};
 /// Model init draws from burn's process-wide RNG: training tests run one at
 /// a time so that their draws never interleave.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-struct Tmp(PathBuf);
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        std::fs::remove_dir_all(&self.0).ok();
-    }
-}
-fn tmp(name: &str) -> Tmp {
-    let d = std::env::temp_dir().join(format!("cosmo_train_reverie_{name}_{}", std::process::id()));
-    std::fs::remove_dir_all(&d).ok();
-    Tmp(d)
-}
 
 fn world(houses: usize, train_paths: usize) -> synth::SynthWorld {
     synth::generate(&SynthConfig {
@@ -48,7 +39,7 @@ fn world(houses: usize, train_paths: usize) -> synth::SynthWorld {
 
 #[test]
 fn resampled_endpoints_are_shortest_paths_to_every_goal() {
-    let t = tmp("resample");
+    let t = Tmp::new("reverie_resample");
     let w = world(4, 8);
     let data = NavData::from_synth_task(&w, &t.0, 40, Task::Reverie).unwrap();
     let train = data.split("train").unwrap();
@@ -97,7 +88,7 @@ fn resampled_endpoints_are_shortest_paths_to_every_goal() {
 
 #[test]
 fn object_tokens_follow_the_views() {
-    let t = tmp("tokens");
+    let t = Tmp::new("reverie_tokens");
     let w = world(4, 4);
     let data = NavData::from_synth_task(&w, &t.0, 40, Task::Reverie).unwrap();
     let h = 0;
@@ -192,7 +183,7 @@ og_head = true
 #[test]
 fn og_loss_overfits_six_episodes() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let t = tmp("overfit");
+    let t = Tmp::new("reverie_overfit");
     let cfg = config(
         &t.0,
         r#"
@@ -238,17 +229,7 @@ optim = { lr = 1e-4, warmup = 0, weight_decay = 0.0, grad_clip = 5.0 }
         .sum::<f64>()
         / 6.0;
     let started = std::time::Instant::now();
-    train(
-        &cfg,
-        &data,
-        &RunOptions {
-            resume: false,
-            quiet: true,
-            no_checkpoints: true,
-            stop_after: None,
-        },
-    )
-    .unwrap();
+    train(&cfg, &data, &RunOptions::scratch()).unwrap();
     eprintln!("overfit took {:?}, chance {chance:.2}", started.elapsed());
     let log = cosmo::train::log::JsonlLog::read(&t.0.join("log.jsonl"));
     let acc: Vec<f64> = log
@@ -273,7 +254,7 @@ optim = { lr = 1e-4, warmup = 0, weight_decay = 0.0, grad_clip = 5.0 }
 #[test]
 fn short_reverie_run_writes_scored_predictions() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let t = tmp("run");
+    let t = Tmp::new("reverie_run");
     let cfg = config(
         &t.0,
         r#"
@@ -377,7 +358,7 @@ optim = { lr = 1e-3, warmup = 0, weight_decay = 0.0, grad_clip = 5.0 }
 /// goal viewpoints and object rows.
 #[test]
 fn reverie_folder_reads_back_as_the_in_process_world() {
-    let t = tmp("files");
+    let t = Tmp::new("reverie_files");
     let w = synth::generate(&SynthConfig {
         seed: 11,
         houses: 4,
@@ -479,7 +460,7 @@ optim = { lr = 1e-3, warmup = 2, weight_decay = 0.01, grad_clip = 1.0 }
         no_checkpoints: false,
         stop_after,
     };
-    let (a, b) = (tmp("resume_a"), tmp("resume_b"));
+    let (a, b) = (Tmp::new("reverie_resume_a"), Tmp::new("reverie_resume_b"));
     let (cfg_a, data_a) = prepare(&config(&a.0, body)).unwrap();
     train(&cfg_a, &data_a, &opts(false, None)).unwrap();
     let (cfg_b, data_b) = prepare(&config(&b.0, body)).unwrap();

@@ -203,39 +203,19 @@ impl NavData {
         if task == Task::Reverie {
             return super::reverie::from_synth(world, dir, max_len);
         }
-        let conn_dir = write_synth_connectivity(world, dir)?;
+        let (conn, graphs) = write_synth_world(world, dir)?;
         let vocab = WordVocab::build(
             world
                 .r2r_split(Split::Train)
                 .flat_map(|it| it.instructions.iter().map(String::as_str)),
         );
-        // DUET's preprocessed layout: the token ids ride along as `instr_encodings`.
         for sp in synth::SPLITS {
-            let mut v = synth::write::r2r_json(world, sp);
-            for item in v.as_array_mut().into_iter().flatten() {
-                let enc: Vec<Vec<u32>> = item["instructions"]
-                    .as_array()
-                    .into_iter()
-                    .flatten()
-                    .map(|t| vocab.encode(t.as_str().unwrap_or(""), max_len))
-                    .collect();
-                item["instr_encodings"] = serde_json::json!(enc);
-            }
-            atomic_write(
+            write_encoded_annotations(
+                synth::write::r2r_json(world, sp),
+                &vocab,
+                max_len,
                 &dir.join("R2R").join(format!("R2R_{}.json", sp.name())),
-                v.to_string().as_bytes(),
             )?;
-        }
-        atomic_write(
-            &dir.join("synth.json"),
-            synth::write::config_json(&world.config)
-                .to_string()
-                .as_bytes(),
-        )?;
-        let conn = Connectivity::new(&conn_dir).map_err(vln_err)?;
-        let mut graphs = HashMap::new();
-        for house in &world.houses {
-            graphs.insert(house.scan.clone(), conn.scan(&house.scan).map_err(vln_err)?);
         }
         let mut splits = BTreeMap::new();
         for split in [Split::Train, Split::ValSeen, Split::ValUnseen] {
@@ -715,12 +695,12 @@ impl NavData {
     }
 }
 
-/// Writes a synthetic world's connectivity files under `dir/connectivity`
-/// (so the environment loads them as it loads real scans); returns that folder.
-pub(crate) fn write_synth_connectivity(
+/// Writes a synthetic world's connectivity files and `synth.json` under
+/// `dir` and loads the graphs back from those files, as real scans load.
+pub(crate) fn write_synth_world(
     world: &SynthWorld,
     dir: &Path,
-) -> Result<PathBuf, CosmoError> {
+) -> Result<(Connectivity, HashMap<String, Arc<ScanGraph>>), CosmoError> {
     let conn_dir = dir.join("connectivity");
     for (h, house) in world.houses.iter().enumerate() {
         let text = synth::write::connectivity_json(world, h).to_string();
@@ -729,7 +709,38 @@ pub(crate) fn write_synth_connectivity(
             text.as_bytes(),
         )?;
     }
-    Ok(conn_dir)
+    atomic_write(
+        &dir.join("synth.json"),
+        synth::write::config_json(&world.config)
+            .to_string()
+            .as_bytes(),
+    )?;
+    let conn = Connectivity::new(&conn_dir).map_err(vln_err)?;
+    let mut graphs = HashMap::new();
+    for house in &world.houses {
+        graphs.insert(house.scan.clone(), conn.scan(&house.scan).map_err(vln_err)?);
+    }
+    Ok((conn, graphs))
+}
+
+/// Writes an annotation array with every instruction's word-vocabulary ids
+/// added as `instr_encodings` (DUET's preprocessed layout).
+pub(crate) fn write_encoded_annotations(
+    mut items: serde_json::Value,
+    vocab: &WordVocab,
+    max_len: usize,
+    path: &Path,
+) -> Result<(), CosmoError> {
+    for item in items.as_array_mut().into_iter().flatten() {
+        let enc: Vec<Vec<u32>> = item["instructions"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|t| vocab.encode(t.as_str().unwrap_or(""), max_len))
+            .collect();
+        item["instr_encodings"] = serde_json::json!(enc);
+    }
+    atomic_write(path, items.to_string().as_bytes())
 }
 
 /// Every viewpoint's 36 x feature_dim view rows of a synthetic world, and

@@ -10,19 +10,20 @@ use std::sync::Arc;
 use rayon::prelude::*;
 use serde_json::{Map, Value};
 
-use vln::graph::Connectivity;
 use vln::synth::{self, Split, SynthWorld};
 
 use crate::error::CosmoError;
 
 use super::checkpoint::atomic_write;
-use super::data::{vln_err, NavData, NavItem, ObjTarget, VpObjects};
+use super::data::{
+    write_encoded_annotations, write_synth_world, NavData, NavItem, ObjTarget, VpObjects,
+};
 use super::rng::Rng;
 use super::vocab::WordVocab;
 
 /// The REVERIE side of [`NavData::from_synth_task`].
 pub fn from_synth(world: &SynthWorld, dir: &Path, max_len: usize) -> Result<NavData, CosmoError> {
-    let conn_dir = super::data::write_synth_connectivity(world, dir)?;
+    let (conn, graphs) = write_synth_world(world, dir)?;
     let vocab = WordVocab::build(
         world
             .reverie_split(Split::Train)
@@ -30,19 +31,11 @@ pub fn from_synth(world: &SynthWorld, dir: &Path, max_len: usize) -> Result<NavD
     );
     let rev_dir = dir.join("REVERIE");
     for sp in synth::SPLITS {
-        let mut v = synth::write::reverie_json(world, sp);
-        for item in v.as_array_mut().into_iter().flatten() {
-            let enc: Vec<Vec<u32>> = item["instructions"]
-                .as_array()
-                .into_iter()
-                .flatten()
-                .map(|t| vocab.encode(t.as_str().unwrap_or(""), max_len))
-                .collect();
-            item["instr_encodings"] = serde_json::json!(enc);
-        }
-        atomic_write(
+        write_encoded_annotations(
+            synth::write::reverie_json(world, sp),
+            &vocab,
+            max_len,
             &rev_dir.join(format!("REVERIE_{}.json", sp.name())),
-            v.to_string().as_bytes(),
         )?;
     }
     // One merged BBox file (DUET's `BBoxes.json` layout) rather than one file
@@ -61,17 +54,6 @@ pub fn from_synth(world: &SynthWorld, dir: &Path, max_len: usize) -> Result<NavD
         &rev_dir.join("BBoxes.json"),
         Value::Object(bboxes).to_string().as_bytes(),
     )?;
-    atomic_write(
-        &dir.join("synth.json"),
-        synth::write::config_json(&world.config)
-            .to_string()
-            .as_bytes(),
-    )?;
-    let conn = Connectivity::new(&conn_dir).map_err(vln_err)?;
-    let mut graphs = HashMap::new();
-    for house in &world.houses {
-        graphs.insert(house.scan.clone(), conn.scan(&house.scan).map_err(vln_err)?);
-    }
     // obj2vps per house, computed once (it scans every viewpoint).
     let obj2vps: Vec<Vec<Vec<usize>>> =
         world.houses.par_iter().map(synth::paths::obj2vps).collect();

@@ -92,6 +92,18 @@ pub struct RunOptions {
     pub stop_after: Option<u64>,
 }
 
+impl RunOptions {
+    /// A quiet run from scratch that writes no checkpoints (timings, tests).
+    pub fn scratch() -> Self {
+        RunOptions {
+            resume: false,
+            quiet: true,
+            no_checkpoints: true,
+            stop_after: None,
+        }
+    }
+}
+
 pub struct RunOutcome {
     pub model: NavModel,
     pub pretrain: Option<PhaseSummary>,
