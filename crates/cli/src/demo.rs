@@ -19,6 +19,10 @@ pub struct Args {
     /// No progress output on stderr.
     #[arg(long)]
     pub quiet: bool,
+    /// Train COSMO, then DUET (by default they train side by side, each on
+    /// about one core; the results are the same either way).
+    #[arg(long)]
+    pub sequential: bool,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -26,6 +30,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         out_dir: a.out.clone(),
         quick: a.quick,
         quiet: a.quiet,
+        sequential: a.sequential,
     })?;
     let mut pictures = Vec::new();
     for agent in [&rep.cosmo, &rep.duet] {

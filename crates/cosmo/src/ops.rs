@@ -88,12 +88,14 @@ pub fn layer_norm<const D: usize>(ln: &LayerNorm, x: Tensor<D>) -> Tensor<D> {
 }
 
 /// softmax(logits * scale + mask_add) over the last dim, mask_add
-/// broadcasting on the other dims: burn's composed ops (the fused kernel,
-/// `crate::fused::masked_softmax_fused`, is not wired in; see there why).
+/// broadcasting on the other dims, through the fused kernel
+/// (`crate::fused::masked_softmax_fused`, hand-written backward; its
+/// masked entries are exact zeros, not the subnormals that once made the
+/// following matmuls 8x slower; figures there).
 pub fn masked_softmax<const D: usize>(
     logits: Tensor<D>,
     scale: f64,
     mask_add: Tensor<D>,
 ) -> Tensor<D> {
-    crate::fused::composed_masked_softmax(logits, scale, mask_add)
+    crate::fused::masked_softmax_fused(logits, scale, mask_add)
 }

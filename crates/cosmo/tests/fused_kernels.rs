@@ -1,4 +1,4 @@
-//! The fused LayerNorm, GELU and masked softmax of `cosmo::fused` against
+//! The fused LayerNorm, GELU, SiLU, softplus and masked softmax of `cosmo::fused` against
 //! burn's composed ops (values and every gradient, 1e-5 relative + 1e-6
 //! absolute per element, f32), and the LayerNorm backward against central
 //! finite differences of the fused forward.
@@ -248,6 +248,85 @@ fn gelu_matches_composed() {
     }
 }
 
+/// GELU's far negative tail: no subnormal values or gradients (exp's clamp
+/// keeps phi(x) >= ~5e-39 there, so a small dL/dy made dx subnormal).
+#[test]
+fn gelu_has_no_subnormals() {
+    let xv: Vec<f32> = (0..400).map(|i| -11.0 - 0.01 * i as f32).collect();
+    let dev = ad();
+    let x = tensor(xv, [400], &dev).require_grad();
+    let y = fused::gelu(x.clone());
+    let g = y.clone().mul_scalar(0.01).sum().backward();
+    for (what, v) in [("y", host(y)), ("dx", host(x.grad(&g).unwrap()))] {
+        assert!(!v.iter().any(|v| v.is_subnormal()), "subnormal gelu {what}");
+    }
+}
+
+// --------------------------------------------------------- SiLU, softplus
+
+/// Fused `op` against burn's composed `want`, values and gradients, on the
+/// shapes of the GELU test (the last runs in parallel) with far tails, zero
+/// and (for softplus) both sides of the threshold.
+fn check_activation(
+    name: &str,
+    fused_op: impl Fn(Tensor<3>) -> Tensor<3>,
+    composed: impl Fn(Tensor<3>) -> Tensor<3>,
+) {
+    for (k, shape) in [[3, 7, 37], [2, 1, 16], [4, 16, 640]]
+        .into_iter()
+        .enumerate()
+    {
+        let n: usize = shape.iter().product();
+        let mut r = Rng(91 + k as u64);
+        let mut xv = r.normals(n, 0.0, 4.0);
+        xv[..10].copy_from_slice(&[
+            -100.0, -30.0, -12.0, 0.0, 9.0, 19.99, 20.0, 20.01, 45.0, 100.0,
+        ]);
+        let dev = Device::flex();
+        let x = tensor(xv.clone(), shape, &dev);
+        let what = format!("{name} {shape:?}");
+        assert_close(&what, &host(fused_op(x.clone())), &host(composed(x)));
+
+        let dev = ad();
+        let w = tensor(r.normals(n, 0.0, 1.0), shape, &dev);
+        let run = |fused: bool| {
+            let x = tensor(xv.clone(), shape, &dev).require_grad();
+            let y = if fused {
+                fused_op(x.clone())
+            } else {
+                composed(x.clone())
+            };
+            let g = (y.clone() * w.clone()).sum().backward();
+            [host(y), host(x.grad(&g).unwrap())]
+        };
+        let (f, c) = (run(true), run(false));
+        assert_close(&format!("{what} (autodiff)"), &f[0], &c[0]);
+        assert_close(&format!("d{what}"), &f[1], &c[1]);
+        let sub = f.iter().flatten().filter(|v| v.is_subnormal()).count();
+        assert_eq!(sub, 0, "{what}: subnormal values or gradients");
+    }
+}
+
+#[test]
+fn silu_matches_composed() {
+    check_activation("silu", fused::silu, activation::silu);
+}
+
+#[test]
+fn softplus_matches_composed() {
+    check_activation(
+        "softplus",
+        |x| fused::softplus(x, 1.0),
+        |x| activation::softplus(x, 1.0),
+    );
+    // beta != 1 moves the threshold to x > 20 / beta
+    check_activation(
+        "softplus b2",
+        |x| fused::softplus(x, 2.0),
+        |x| activation::softplus(x, 2.0),
+    );
+}
+
 // ----------------------------------------------------------- masked softmax
 
 /// Additive padding mask [b, 1, 1, s] as attention builds it: item 1 has a
@@ -350,4 +429,32 @@ fn masked_softmax_bias_gradient_matches_composed() {
     for (i, name) in ["p", "dx", "dbias"].iter().enumerate() {
         assert_close(name, &f[i], &c[i]);
     }
+}
+
+/// Masked (and vanishing) probabilities come out as exact zeros, never
+/// subnormals: a subnormal in p or its gradient makes every later matmul
+/// that reads it (p @ V, dp = g V^T, dV = p^T g) take x86's microcode assist
+/// per operation, which is what made attention with the fused softmax slower.
+#[test]
+fn masked_softmax_has_no_subnormals() {
+    let (b, h, q, s) = (3, 4, 9, 40);
+    let n = b * h * q * s;
+    let mut r = Rng(77);
+    let xv = r.normals(n, 0.0, 4.0);
+    let mv = padding_mask(b, s, MASKED);
+    let sub = |v: &[f32]| v.iter().filter(|x| x.is_subnormal()).count();
+    let dev = ad();
+    let w = tensor(r.normals(n, 0.0, 1.0), [b, h, q, s], &dev);
+    let x = tensor(xv.clone(), [b, h, q, s], &dev).require_grad();
+    let m = tensor(mv.clone(), [b, 1, 1, s], &dev);
+    let p = fused::masked_softmax_fused(x.clone(), 0.125, m);
+    let g = (p.clone() * w).sum().backward();
+    let (p, dx) = (host(p), host(x.grad(&g).unwrap()));
+    assert_eq!(sub(&p), 0, "subnormal probabilities");
+    assert_eq!(sub(&dx), 0, "subnormal gradients");
+    // item 1's padded tail is exactly zero, with a zero gradient
+    let row = &p[h * q * s..][..s];
+    assert!(row[s / 2..].iter().all(|&v| v == 0.0), "{row:?}");
+    let row = &dx[h * q * s..][..s];
+    assert!(row[s / 2..].iter().all(|&v| v == 0.0), "{row:?}");
 }

@@ -65,6 +65,15 @@ fn folder_reads_back_as_the_in_process_world() {
     let synth = NavData::from_synth(&w, &tmp.0.join("synth"), MAX_LEN).unwrap();
     let enc = NavData::from_files(&enc_dir, &opts(false)).unwrap();
     let raw = NavData::from_files(&raw_dir, &opts(true)).unwrap();
+    // No cache: every read decodes the file again, to the same bits.
+    let uncached = NavData::from_files(
+        &enc_dir,
+        &FilesOptions {
+            feature_cache: Some(0),
+            ..opts(false)
+        },
+    )
+    .unwrap();
 
     assert_eq!(enc.feat_dim, 768);
     assert_eq!(enc.vocab.len(), 30522);
@@ -123,14 +132,17 @@ fn folder_reads_back_as_the_in_process_world() {
         for vp in 0..enc.graphs[scan].len() {
             let a = synth.view_features(scan, vp).unwrap();
             let b = enc.view_features(scan, vp).unwrap();
+            let c = uncached.view_features(scan, vp).unwrap();
             assert_eq!(a.len(), 36 * 768);
-            assert_eq!(a.len(), b.len());
-            assert!(
-                a.iter()
-                    .zip(b.iter())
-                    .all(|(x, y)| x.to_bits() == y.to_bits()),
-                "{scan} #{vp}"
-            );
+            for x in [&b, &c] {
+                assert_eq!(a.len(), x.len());
+                assert!(
+                    a.iter()
+                        .zip(x.iter())
+                        .all(|(p, q)| p.to_bits() == q.to_bits()),
+                    "{scan} #{vp}"
+                );
+            }
             checked += 1;
         }
     }

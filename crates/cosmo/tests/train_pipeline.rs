@@ -1,7 +1,10 @@
 //! End-to-end training on a tiny synthetic world: the loop runs, the loss
 //! falls, validation numbers come from the evaluator.
 
-use cosmo::train::run::{prepare, train, RunOptions};
+use cosmo::burn::module::Module;
+use cosmo::burn::prelude::Device;
+use cosmo::train::evaluate::evaluate;
+use cosmo::train::run::{eval_checkpoint, prepare, pretrain_run, train, RunOptions};
 use cosmo::train::runconfig::RunConfig;
 
 fn tiny(out: &std::path::Path, pre: u64, ft: u64) -> RunConfig {
@@ -83,5 +86,30 @@ fn tiny_run_trains_and_evaluates() {
             .count(),
         4
     );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `cosmo eval` on a pretraining checkpoint (navigation weights stored under
+/// `nav.` beside the pretraining heads) walks exactly as the model
+/// pretraining returned.
+#[test]
+fn pretraining_checkpoint_evaluates_as_the_pretrained_model() {
+    let dir = std::env::temp_dir().join(format!("cosmo_pretrain_eval_{}", std::process::id()));
+    let cfg = tiny(&dir, 6, 1);
+    let (cfg, data) = prepare(&cfg).unwrap();
+    let opts = RunOptions {
+        no_checkpoints: false,
+        ..RunOptions::scratch()
+    };
+    let (model, _, _) = pretrain_run(&cfg, &data, &opts).unwrap();
+    let device = Device::default();
+    let direct = evaluate(&model.valid(), &data, "val_unseen", 32, 0, 10, &device).unwrap();
+    let loaded = eval_checkpoint(&cfg, &data, &dir.join("pretrain_last"), "val_unseen").unwrap();
+    assert!(direct.episodes > 0);
+    assert_eq!(direct.episodes, loaded.episodes);
+    for (a, b) in direct.predictions.iter().zip(&loaded.predictions) {
+        assert_eq!(a.instr_id, b.instr_id);
+        assert_eq!(a.trajectory, b.trajectory, "{}", a.instr_id);
+    }
     std::fs::remove_dir_all(&dir).ok();
 }

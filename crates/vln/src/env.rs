@@ -197,6 +197,30 @@ impl Episode {
         Ok(())
     }
 
+    /// DUET's end of an episode: a finished agent walks on along the map's
+    /// shortest path to the visited map node `node` (the one where its stop
+    /// probability was highest), without spending an action.
+    pub fn end_at(&mut self, node: usize) -> Result<()> {
+        let cur = self.map.current();
+        if !self.done() || node >= self.map.len() || !self.map.node(node).visited {
+            return Err(Error::invalid(
+                &self.spec.scan,
+                &self.spec.instr_id,
+                format!("end_at({node}): expected a finished episode and one of its visited map nodes (current {cur})"),
+            ));
+        }
+        let path = self.map.path(cur, node);
+        for w in path.windows(2) {
+            let (a, b) = (self.map.node(w[0]).viewpoint, self.map.node(w[1]).viewpoint);
+            self.heading = direction(&self.graph, a, b).0;
+            self.elevation = 0.0;
+            self.trajectory.push((b, self.heading, 0.0));
+        }
+        let vp = self.map.node(node).viewpoint;
+        self.map.visit(vp, self.actions + 1);
+        Ok(())
+    }
+
     /// The trajectory in prediction form (official format when written).
     pub fn prediction(&self, pred_obj_id: Option<String>) -> Prediction {
         Prediction {
@@ -264,6 +288,10 @@ impl NavEnv {
             e.step(a)?;
         }
         Ok(())
+    }
+    /// [`Episode::end_at`] for episode `i`.
+    pub fn end_at(&mut self, i: usize, node: usize) -> Result<()> {
+        self.episodes[i].end_at(node)
     }
     pub fn all_done(&self) -> bool {
         self.episodes.iter().all(Episode::done)

@@ -256,3 +256,51 @@ fn exhaustion_stop_and_bad_actions() {
     let e = Episode::new(&conn, bad).unwrap_err().to_string();
     assert!(e.contains("nope") && e.contains(&scan), "{e}");
 }
+
+/// DUET's end rule: a finished episode walks back to a visited node along
+/// the map's shortest path, recorded viewpoint by viewpoint, spending no
+/// action; an unfinished episode or an unvisited node is refused.
+#[test]
+fn finished_episode_walks_back_to_a_visited_node() {
+    let conn = conn();
+    let gt = GroundTruth::load(
+        Task::R2r,
+        &fixtures().join("r2r/R2R_val_unseen_subset.json"),
+    )
+    .unwrap();
+    let spec = specs(&gt)
+        .into_iter()
+        .find(|s| s.path.len() >= 4)
+        .expect("a path of three moves");
+    let mut env = NavEnv::new(&conn, vec![spec.clone()]).unwrap();
+    for _ in 0..3 {
+        let a = env.expert_actions();
+        assert_ne!(a[0], Action::Stop);
+        env.step(&a).unwrap();
+    }
+    let e = env.episode(0);
+    let start_node = e
+        .map()
+        .node_of(e.graph().index_of(&spec.start).unwrap())
+        .unwrap();
+    let ghost = e.map().ghosts().next().expect("a ghost node");
+    assert!(env.end_at(0, start_node).is_err(), "episode still running");
+    env.step(&[Action::Stop]).unwrap();
+    assert!(env.end_at(0, ghost).is_err(), "never visited");
+    let before: Vec<usize> = env.episode(0).trajectory().iter().map(|t| t.0).collect();
+    let actions = env.episode(0).actions_taken();
+    env.end_at(0, start_node).unwrap();
+    let e = env.episode(0);
+    let after: Vec<usize> = e.trajectory().iter().map(|t| t.0).collect();
+    assert_eq!(&after[..before.len()], &before[..]);
+    // Back along the same three edges (the shortest way on this map).
+    let back: Vec<usize> = before.iter().rev().copied().collect();
+    assert_eq!(&after[before.len() - 1..], &back[..]);
+    assert_eq!(e.actions_taken(), actions);
+    assert_eq!(e.map().current(), start_node);
+    // Each point of the walk faces along the edge just travelled.
+    for (k, w) in after.windows(2).enumerate().skip(before.len() - 1) {
+        let h = e.trajectory()[k + 1].1;
+        assert!((h - direction(e.graph(), w[0], w[1]).0).abs() < 1e-12);
+    }
+}

@@ -6,9 +6,10 @@ use burn::config::Config;
 use burn::module::{Module, Param};
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, Linear, LinearConfig};
 use burn::prelude::*;
-use burn::tensor::{activation, Distribution};
+use burn::tensor::Distribution;
 
 use super::attention::layer_norm;
+use crate::fused;
 use crate::layout;
 use crate::ops;
 
@@ -157,7 +158,7 @@ impl SsmCore {
     pub fn prepare(&self, u_in: Tensor<3>, valid: &Tensor<2, Bool>) -> ScanInputs {
         let (r, n) = (self.dt_rank, self.d_state);
         let u_in = layout::zero_masked(u_in, valid);
-        let u = activation::silu(ops::causal_conv1d(
+        let u = fused::silu(ops::causal_conv1d(
             u_in,
             self.conv_weight.val(),
             self.conv_bias.val(),
@@ -167,10 +168,8 @@ impl SsmCore {
         let dt = proj.clone().narrow(2, 0, r);
         let b = proj.clone().narrow(2, r, n);
         let c = self.with_c.then(|| proj.narrow(2, r + n, n));
-        let delta = layout::zero_masked(
-            activation::softplus(ops::linear(&self.dt_proj, dt), 1.0),
-            valid,
-        );
+        let delta =
+            layout::zero_masked(fused::softplus(ops::linear(&self.dt_proj, dt), 1.0), valid);
         ScanInputs { u, delta, b, c }
     }
 
@@ -205,7 +204,7 @@ impl Rss {
         let (idx, valid) = layout::bidirectional(mask);
         let y = self.core.scan(layout::gather_steps(xi, idx), &valid);
         let y = y.clone().narrow(1, 0, s) + layout::gather_steps(y, layout::mirror(mask));
-        let out = ops::linear(&self.out_proj, y * activation::silu(z));
+        let out = ops::linear(&self.out_proj, y * fused::silu(z));
         ops::layer_norm(&self.norm, x + self.dropout.forward(out))
     }
 }
@@ -259,7 +258,7 @@ impl Cs3 {
         crate::cost::add((b * e * n) as u64);
         let o = (text.h.clone() * c).sum_dim(2).reshape([b, 1, e])
             + (text.u_last.clone() * self.core.d.val().reshape([1, e])).reshape([b, 1, e]);
-        let g = activation::silu(ops::linear(&self.in_proj_x, x.clone()));
+        let g = fused::silu(ops::linear(&self.in_proj_x, x.clone()));
         let out = ops::linear(&self.out_proj, g * o);
         ops::layer_norm(&self.norm, x + self.dropout.forward(out))
     }
@@ -289,7 +288,7 @@ impl MambaBlock {
             let yb = bwd.scan(layout::gather_steps(xi, rev.clone()), valid);
             y = y + layout::gather_steps(yb, rev);
         }
-        ops::linear(&self.out_proj, y * activation::silu(z))
+        ops::linear(&self.out_proj, y * fused::silu(z))
     }
 
     /// Over x's own tokens (RSS replacement).

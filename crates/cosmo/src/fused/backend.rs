@@ -12,7 +12,7 @@ use burn::backend::{backend_extension, tensor::FloatTensor, Flex, TensorMetadata
 use burn::tensor::{DType, Shape, TensorData};
 use burn_flex::FlexTensor;
 
-/// Backends with fused LayerNorm, GELU and masked softmax. Implemented for
+/// Backends with fused LayerNorm, GELU, SiLU, softplus and masked softmax. Implemented for
 /// `Flex` and `Autodiff<Flex, _>`; reach them through the functions of
 /// [`super`], which fall back to composed ops where these do not apply.
 #[backend_extension(Autodiff, Flex)]
@@ -27,6 +27,12 @@ pub trait FusedBackend: burn::backend::Backend {
 
     /// Exact (erf) GELU.
     fn fused_gelu(x: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// SiLU, x sigmoid(x).
+    fn fused_silu(x: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// burn's softplus: ln(1 + exp(beta x)) / beta, x above beta x > 20.
+    fn fused_softplus(x: FloatTensor<Self>, beta: f64) -> FloatTensor<Self>;
 
     /// softmax(x * scale + mask) over the last dim; `mask` has x's rank and
     /// last dim, other dims equal to x's or 1 (broadcast).
@@ -48,6 +54,14 @@ pub trait FusedGradKernels: burn::backend::Backend {
     ) -> [FloatTensor<Self>; 3];
 
     fn fused_gelu_backward(x: FloatTensor<Self>, gy: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    fn fused_silu_backward(x: FloatTensor<Self>, gy: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    fn fused_softplus_backward(
+        x: FloatTensor<Self>,
+        gy: FloatTensor<Self>,
+        beta: f64,
+    ) -> FloatTensor<Self>;
 
     /// scale * dL/dz for z = x scale + mask, given the output y and dL/dy.
     fn fused_masked_softmax_backward(
@@ -141,6 +155,16 @@ impl FusedBackend for Flex {
         flex(kernels::gelu(slice(&x)), x.shape())
     }
 
+    fn fused_silu(x: FlexTensor) -> FlexTensor {
+        let x = dense(x);
+        flex(kernels::silu(slice(&x)), x.shape())
+    }
+
+    fn fused_softplus(x: FlexTensor, beta: f64) -> FlexTensor {
+        let x = dense(x);
+        flex(kernels::softplus(slice(&x), beta as f32), x.shape())
+    }
+
     fn fused_masked_softmax(x: FlexTensor, mask: FlexTensor, scale: f64) -> FlexTensor {
         let x = dense(x);
         assert_eq!(mask.dtype(), DType::F32, "fused kernels take f32 tensors");
@@ -175,6 +199,19 @@ impl FusedGradKernels for Flex {
     fn fused_gelu_backward(x: FlexTensor, gy: FlexTensor) -> FlexTensor {
         let (x, gy) = (dense(x), dense(gy));
         flex(kernels::gelu_backward(slice(&x), slice(&gy)), x.shape())
+    }
+
+    fn fused_silu_backward(x: FlexTensor, gy: FlexTensor) -> FlexTensor {
+        let (x, gy) = (dense(x), dense(gy));
+        flex(kernels::silu_backward(slice(&x), slice(&gy)), x.shape())
+    }
+
+    fn fused_softplus_backward(x: FlexTensor, gy: FlexTensor, beta: f64) -> FlexTensor {
+        let (x, gy) = (dense(x), dense(gy));
+        flex(
+            kernels::softplus_backward(slice(&x), slice(&gy), beta as f32),
+            x.shape(),
+        )
     }
 
     fn fused_masked_softmax_backward(y: FlexTensor, gy: FlexTensor, scale: f64) -> FlexTensor {
@@ -229,6 +266,55 @@ impl<B: FusedBackend + FusedGradKernels> Backward<B, 1> for GeluBackward {
         if let Some(node) = parent {
             grads.register::<B>(node.id, B::fused_gelu_backward(x, grad));
         }
+    }
+}
+
+/// SiLU (beta None) or softplus(beta): both need only their input x.
+#[derive(Debug)]
+struct ActBackward;
+
+impl<B: FusedBackend + FusedGradKernels> Backward<B, 1> for ActBackward {
+    type State = (NodeId, Option<f64>);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 1>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let grad = grads.consume::<B>(&ops.node);
+        let (x, beta) = ops.state;
+        let x = checkpointer.retrieve_node_output::<FloatTensor<B>>(x);
+        let [parent] = ops.parents;
+        if let Some(node) = parent {
+            let dx = match beta {
+                None => B::fused_silu_backward(x, grad),
+                Some(beta) => B::fused_softplus_backward(x, grad, beta),
+            };
+            grads.register::<B>(node.id, dx);
+        }
+    }
+}
+
+/// `B::fused_silu` (beta None) or `B::fused_softplus` under autodiff.
+fn act<B: FusedBackend + FusedGradKernels, C: CheckpointStrategy>(
+    x: FloatTensor<Autodiff<B, C>>,
+    beta: Option<f64>,
+) -> FloatTensor<Autodiff<B, C>> {
+    let fwd = |x| match beta {
+        None => B::fused_silu(x),
+        Some(beta) => B::fused_softplus(x, beta),
+    };
+    match ActBackward
+        .prepare::<C>([x.node()])
+        .compute_bound()
+        .stateful()
+    {
+        OpsKind::Tracked(mut prep) => {
+            let state = (prep.checkpoint(&x), beta);
+            prep.finish(state, fwd(x.into_primitive()))
+        }
+        OpsKind::UnTracked(prep) => prep.finish(fwd(x.into_primitive())),
     }
 }
 
@@ -311,6 +397,14 @@ impl<B: FusedBackend + FusedGradKernels, C: CheckpointStrategy> FusedBackend for
             }
             OpsKind::UnTracked(prep) => prep.finish(B::fused_gelu(x.into_primitive())),
         }
+    }
+
+    fn fused_silu(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        act::<B, C>(x, None)
+    }
+
+    fn fused_softplus(x: FloatTensor<Self>, beta: f64) -> FloatTensor<Self> {
+        act::<B, C>(x, Some(beta))
     }
 
     fn fused_masked_softmax(

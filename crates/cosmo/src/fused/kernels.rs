@@ -1,5 +1,5 @@
-//! Row kernels on plain f32 slices: LayerNorm, GELU and masked softmax,
-//! forward and backward. Reductions keep `W = 16` partial sums (one AVX-512
+//! Row kernels on plain f32 slices: LayerNorm, GELU, SiLU, softplus and
+//! masked softmax, forward and backward. Reductions keep `W = 16` partial sums (one AVX-512
 //! register) so that LLVM vectorises them without reassociating floats.
 //! Work is split over rows with rayon only above [`PAR_MIN`] elements: below
 //! that, the task hand-off costs more than the kernel.
@@ -8,7 +8,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::simd::dispatch;
-use crate::simd::exp::{exp, fma};
+use crate::simd::exp::{exp, fma, log1p_01};
 use rayon::prelude::*;
 
 const W: usize = 16;
@@ -240,7 +240,8 @@ fn map_chunks(x: &[f32], f: impl Fn(&[f32], &mut [f32]) + Sync) -> Vec<f32> {
 fn gelu_chunk<const F: bool>(x: &[f32], y: &mut [f32]) {
     let y = &mut y[..x.len()];
     for i in 0..x.len() {
-        y[i] = x[i] * cdf::<F>(x[i]);
+        // flushed: exp's clamp leaves Phi(x < -13) subnormal, not 0
+        y[i] = flush(x[i] * cdf::<F>(x[i]));
     }
 }
 
@@ -250,7 +251,7 @@ fn gelu_bwd_chunk<const F: bool>(x: &[f32], gy: &[f32], dx: &mut [f32]) {
     for i in 0..x.len() {
         let v = x[i];
         let pdf = INV_SQRT_2PI * exp::<F>(-0.5 * v * v);
-        dx[i] = gy[i] * fma::<F>(v, pdf, cdf::<F>(v));
+        dx[i] = flush(gy[i] * fma::<F>(v, pdf, cdf::<F>(v)));
     }
 }
 
@@ -273,6 +274,103 @@ pub fn gelu_backward(x: &[f32], gy: &[f32]) -> Vec<f32> {
     dx
 }
 
+// ------------------------------------------------------- SiLU and softplus
+
+/// burn's softplus threshold (`DEFAULT_SOFTPLUS_THRESHOLD`): above it, x.
+pub const SOFTPLUS_THRESHOLD: f32 = 20.0;
+
+/// 1 / (1 + exp(-x)), zero below 1e-30 (exp's clamp would leave a subnormal).
+#[inline(always)]
+fn sigmoid<const F: bool>(x: f32) -> f32 {
+    flush(1.0 / (1.0 + exp::<F>(-x)))
+}
+
+#[inline(always)]
+fn silu_chunk<const F: bool>(x: &[f32], y: &mut [f32]) {
+    let y = &mut y[..x.len()];
+    for i in 0..x.len() {
+        y[i] = x[i] * sigmoid::<F>(x[i]);
+    }
+}
+
+#[inline(always)]
+fn silu_bwd_chunk<const F: bool>(x: &[f32], gy: &[f32], dx: &mut [f32]) {
+    let (gy, dx) = (&gy[..x.len()], &mut dx[..x.len()]);
+    for i in 0..x.len() {
+        // d/dx x s(x) = s (1 + x (1 - s))
+        let s = sigmoid::<F>(x[i]);
+        dx[i] = gy[i] * s * fma::<F>(x[i], 1.0 - s, 1.0);
+    }
+}
+
+/// softplus(t) = max(t, 0) + ln(1 + exp(-|t|)) for t = beta x <= threshold
+/// (x above), / beta; the exp argument is never positive, so no overflow.
+#[inline(always)]
+fn softplus_chunk<const F: bool>(x: &[f32], y: &mut [f32], beta: f32) {
+    let y = &mut y[..x.len()];
+    for i in 0..x.len() {
+        let t = x[i] * beta;
+        let sp = flush(t.max(0.0) + log1p_01::<F>(exp::<F>(-t.abs()))) / beta;
+        y[i] = if t > SOFTPLUS_THRESHOLD { x[i] } else { sp };
+    }
+}
+
+#[inline(always)]
+fn softplus_bwd_chunk<const F: bool>(x: &[f32], gy: &[f32], dx: &mut [f32], beta: f32) {
+    let (gy, dx) = (&gy[..x.len()], &mut dx[..x.len()]);
+    for i in 0..x.len() {
+        let t = x[i] * beta;
+        let d = if t > SOFTPLUS_THRESHOLD {
+            1.0
+        } else {
+            sigmoid::<F>(t)
+        };
+        dx[i] = gy[i] * d;
+    }
+}
+
+fn zip_chunks(x: &[f32], gy: &[f32], f: impl Fn(&[f32], &[f32], &mut [f32]) + Sync) -> Vec<f32> {
+    assert_eq!(gy.len(), x.len(), "dL/dy must match x");
+    let mut dx = vec![0f32; x.len()];
+    if parallel(x.len()) {
+        dx.par_chunks_mut(TASK)
+            .zip(x.par_chunks(TASK).zip(gy.par_chunks(TASK)))
+            .for_each(|(dx, (x, gy))| f(x, gy, dx));
+    } else {
+        f(x, gy, &mut dx);
+    }
+    dx
+}
+
+/// SiLU, x sigmoid(x).
+pub fn silu(x: &[f32]) -> Vec<f32> {
+    map_chunks(x, |x, y| dispatch!(F => silu_chunk::<F>(x, y)))
+}
+
+/// dL/dx of [`silu`].
+pub fn silu_backward(x: &[f32], gy: &[f32]) -> Vec<f32> {
+    zip_chunks(
+        x,
+        gy,
+        |x, gy, dx| dispatch!(F => silu_bwd_chunk::<F>(x, gy, dx)),
+    )
+}
+
+/// ln(1 + exp(beta x)) / beta, x itself where beta x > [`SOFTPLUS_THRESHOLD`]
+/// (burn's `activation::softplus`).
+pub fn softplus(x: &[f32], beta: f32) -> Vec<f32> {
+    map_chunks(x, |x, y| dispatch!(F => softplus_chunk::<F>(x, y, beta)))
+}
+
+/// dL/dx of [`softplus`]: gy sigmoid(beta x), gy above the threshold.
+pub fn softplus_backward(x: &[f32], gy: &[f32], beta: f32) -> Vec<f32> {
+    zip_chunks(
+        x,
+        gy,
+        |x, gy, dx| dispatch!(F => softplus_bwd_chunk::<F>(x, gy, dx, beta)),
+    )
+}
+
 // ----------------------------------------------------------- masked softmax
 
 /// One softmax row of z = x scale + m (z written to y first).
@@ -290,7 +388,21 @@ fn softmax_row<const F: bool>(x: &[f32], m: &[f32], scale: f32, y: &mut [f32]) {
     }
     let inv = 1.0 / lane_sum(n, |i| y[i]);
     for v in y.iter_mut() {
-        *v *= inv;
+        *v = flush(*v * inv);
+    }
+}
+
+/// Zero below 1e-30. exp clamps its input, so a masked logit (-1e9) comes
+/// out as ~1.2e-38 and, times 1/sum, as a subnormal; every later matmul
+/// reading p (p @ V, and the dV, dp products backward) then pays x86's
+/// ~100-cycle microcode assist per multiply-add that touches one. That was
+/// the 1.9x demo-size slowdown. No probability this small matters.
+#[inline(always)]
+fn flush(x: f32) -> f32 {
+    if x.abs() < 1e-30 {
+        0.0
+    } else {
+        x
     }
 }
 
@@ -331,7 +443,9 @@ fn softmax_bwd_rows<const F: bool>(y: &[f32], gy: &[f32], dz: &mut [f32], n: usi
         let (gr, dr) = (&gr[..n], &mut dr[..n]);
         let dot = lane_sum(n, |i| gr[i] * yr[i]);
         for i in 0..n {
-            dr[i] = scale * yr[i] * (gr[i] - dot);
+            // subnormal products (tiny y times a small gradient) flushed too
+            let d = scale * yr[i] * (gr[i] - dot);
+            dr[i] = if d.abs() < f32::MIN_POSITIVE { 0.0 } else { d };
         }
     }
 }

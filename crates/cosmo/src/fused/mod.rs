@@ -1,7 +1,7 @@
-//! Fused element-wise ops: LayerNorm over the last dim, exact GELU and
-//! softmax(x * scale + additive mask) over the last dim, each one pass
-//! forward and one pass backward instead of a chain of composed ops that
-//! each allocate a tensor.
+//! Fused element-wise ops: LayerNorm over the last dim, exact GELU, SiLU,
+//! softplus and softmax(x * scale + additive mask) over the last dim, each
+//! one pass forward and one pass backward instead of a chain of composed ops
+//! that each allocate a tensor.
 //!
 //! f32 tensors run the CPU kernels of [`kernels`] ([`FusedBackend`], for Flex
 //! and Autodiff<Flex> with hand-written backward passes); other dtypes (the
@@ -12,6 +12,17 @@
 //! `softmax`, `gelu` via libm's scalar erff), but under Autodiff only GELU
 //! has its own backward: LayerNorm and softmax are differentiated through
 //! their decomposition (about ten tensors per LayerNorm).
+//!
+//! The exp-based kernels (GELU, SiLU, softplus, softmax) return no
+//! subnormals (they flush to 0 below 1e-30, gradients below f32's smallest
+//! normal):
+//! `simd::exp` clamps its input at -87.3, so without the flush a masked
+//! softmax entry (logit -1e9) came out as ~1e-38 / sum, a subnormal, and
+//! every matmul reading the probabilities (p @ V forward, dV and dp
+//! backward) paid x86's per-operation microcode assist for them. That was
+//! the 1.9x demo-size slowdown first seen with the fused softmax in
+//! attention (matmul time up ~8x); it was not layout, allocation or
+//! threading: the output is a fresh contiguous tensor like the composed one.
 
 mod backend;
 pub mod kernels;
@@ -66,16 +77,41 @@ pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     Tensor::from_dispatch(Dispatch::fused_gelu(x.into_dispatch()))
 }
 
+/// SiLU, x sigmoid(x), as `burn::tensor::activation::silu`.
+///
+/// With [`softplus`], used by the Mamba blocks instead of burn's composed
+/// ops (sigmoid and mul; exp, log1p and masks, each a tensor and libm's
+/// scalar expf/log1pf). A/B, busy 2-core machine, medians of 3 alternating
+/// runs, fused vs composed: demo fine-tuning 31.7 vs 26.6 samples/s,
+/// pretraining 54.5 vs 50.3; paper-sized training step 1.42 vs 1.49 s,
+/// navigation step b1 10.6 vs 11.5 ms, b8 55.3 vs 60.2 ms, text encoding
+/// b8 46.5 vs 54.1 ms.
+pub fn silu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    if !f32s(&[x.dtype()]) {
+        return activation::silu(x);
+    }
+    Tensor::from_dispatch(Dispatch::fused_silu(x.into_dispatch()))
+}
+
+/// ln(1 + exp(beta x)) / beta (x where beta x > 20), as
+/// `burn::tensor::activation::softplus`.
+pub fn softplus<const D: usize>(x: Tensor<D>, beta: f64) -> Tensor<D> {
+    if !f32s(&[x.dtype()]) || beta <= 0.0 {
+        return activation::softplus(x, beta);
+    }
+    Tensor::from_dispatch(Dispatch::fused_softplus(x.into_dispatch(), beta))
+}
+
 /// softmax(x * scale + mask_add) over the last dim through the fused op (with
 /// its hand-written backward) where it applies; `mask_add` broadcasts to x on
 /// every dim but the last, which must match (else composed ops).
 ///
-/// Not used by the networks yet: wired into attention, it made a demo-sized
-/// fine-tuning run (D = 64, 4 heads) 1.9x slower overall, with matmul time
-/// up about 8x for a reason not yet found, while it saved 6-9% of a
-/// paper-sized training step. Attention uses [`composed_masked_softmax`]
-/// until that is understood; this stays, tested, for the fused attention
-/// kernel that is the next step.
+/// Attention uses it (`ops::masked_softmax`). Before the subnormal flush (see
+/// the module docs) it halved demo-sized training throughput; with it, A/B
+/// against [`composed_masked_softmax`] on the busy 2-core machine (medians
+/// of 3 alternating runs): demo fine-tuning 26.0 vs 21.2 samples/s (12.6
+/// unflushed), pretraining 48.0 vs 37.9 (17.7), paper-sized training step
+/// 1.51 vs 1.56 s, navigation step b1 11.2 vs 12.6 ms (5 runs).
 pub fn masked_softmax_fused<const D: usize>(
     x: Tensor<D>,
     scale: f64,

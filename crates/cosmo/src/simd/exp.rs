@@ -39,8 +39,62 @@ pub fn exp<const FMA: bool>(x: f32) -> f32 {
     e * scale
 }
 
+/// ln(w) for w in [1, 2] (Cephes' logf polynomial, about 1 ulp): the
+/// mantissa is kept in [sqrt(1/2), sqrt 2] by halving w above sqrt 2.
+#[inline(always)]
+fn ln_1_2<const FMA: bool>(w: f32) -> f32 {
+    let big = w > std::f32::consts::SQRT_2;
+    let (m, e) = if big { (w * 0.5, 1.0f32) } else { (w, 0.0) };
+    let x = m - 1.0;
+    let z = x * x;
+    let mut y = 7.037_683_6e-2f32;
+    y = fma::<FMA>(y, x, -1.151_461e-1);
+    y = fma::<FMA>(y, x, 1.167_699_9e-1);
+    y = fma::<FMA>(y, x, -1.242_014_1e-1);
+    y = fma::<FMA>(y, x, 1.424_932_3e-1);
+    y = fma::<FMA>(y, x, -1.666_805_8e-1);
+    y = fma::<FMA>(y, x, 2.000_071_4e-1);
+    y = fma::<FMA>(y, x, -2.499_999_4e-1);
+    y = fma::<FMA>(y, x, 3.333_333e-1);
+    y = y * x * z;
+    y = fma::<FMA>(e, LN2_LO, y);
+    y = fma::<FMA>(-0.5, z, y);
+    fma::<FMA>(e, LN2_HI, x + y)
+}
+
+/// ln(1 + u) for u in [0, 1], accurate for tiny u too: ln(w) u / (w - 1)
+/// with w = 1 + u rounded (Goldberg's trick cancels w's rounding error).
+#[inline(always)]
+pub fn log1p_01<const FMA: bool>(u: f32) -> f32 {
+    let w = 1.0 + u;
+    let d = w - 1.0;
+    if d == 0.0 {
+        u
+    } else {
+        ln_1_2::<FMA>(w) * (u / d)
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn log1p_matches_f64() {
+        let mut worst = 0f64;
+        let mut u = 0f32;
+        while u <= 1.0 {
+            for v in [u, u * 1e-6, u * 1e-30] {
+                let want = (v as f64).ln_1p();
+                for got in [super::log1p_01::<false>(v), super::log1p_01::<true>(v)] {
+                    let err = (got as f64 - want).abs() / want.max(1e-300);
+                    worst = worst.max(if v == 0.0 { got.abs() as f64 } else { err });
+                }
+            }
+            u += 0.000_913;
+        }
+        assert!(worst < 3e-7, "worst relative error {worst}");
+        assert_eq!(super::log1p_01::<true>(1.0), std::f32::consts::LN_2);
+    }
+
     #[test]
     fn matches_std_exp() {
         let mut worst = 0f32;

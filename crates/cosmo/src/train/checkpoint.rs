@@ -225,6 +225,11 @@ pub fn load_nav(
 ) -> Result<NavModel, CosmoError> {
     let m = read_manifest(base)?;
     let model = m.model_config.init(device);
+    if m.state.get("phase").and_then(serde_json::Value::as_str) == Some("pretrain") {
+        // Pretraining checkpoints hold the navigation model under `nav.`
+        // beside the pretraining heads (see `PretrainModel`).
+        return Ok(load_inner(base, expect, model, None, true)?.model);
+    }
     Ok(load(base, expect, model, None)?.model)
 }
 
@@ -235,8 +240,20 @@ pub fn load_nav(
 pub fn load<M: ModuleSnapshot>(
     base: &Path,
     expect: Option<&NavModelConfig>,
+    model: M,
+    fresh_optim: Option<ModuleOptimizer>,
+) -> Result<Loaded<M>, CosmoError> {
+    load_inner(base, expect, model, fresh_optim, false)
+}
+
+/// `nav_of_pretrain`: `model` is the navigation model inside a pretraining
+/// checkpoint; its parameter ids are not restored (no optimizer goes with it).
+fn load_inner<M: ModuleSnapshot>(
+    base: &Path,
+    expect: Option<&NavModelConfig>,
     mut model: M,
     fresh_optim: Option<ModuleOptimizer>,
+    nav_of_pretrain: bool,
 ) -> Result<Loaded<M>, CosmoError> {
     let manifest = read_manifest(base)?;
     let (manifest_path, _, _) = paths(base);
@@ -272,6 +289,9 @@ pub fn load<M: ModuleSnapshot>(
     }
     let mb = read_checked(&dir, &manifest.model, "model weights")?;
     let mut store = SafetensorsStore::from_bytes(Some(mb));
+    if nav_of_pretrain {
+        store = store.with_key_remapping(r"^nav\.", "");
+    }
     let model_file = dir.join(&manifest.model.name).display().to_string();
     let res = model.load_from(&mut store).map_err(|e| CosmoError::Load {
         file: model_file.clone(),
@@ -284,6 +304,13 @@ pub fn load<M: ModuleSnapshot>(
                 "weights do not fit the model: missing {:?}, errors {:?}",
                 res.missing, res.errors
             ),
+        });
+    }
+    if nav_of_pretrain {
+        return Ok(Loaded {
+            model,
+            optimizer: fresh_optim,
+            manifest,
         });
     }
     if manifest.param_ids.len() != param_ids(&model).len() {

@@ -22,7 +22,7 @@ use vln::annotations::{annotation_file, instr_items, load_episodes, Task as AnnT
 use vln::env::EpisodeSpec;
 use vln::features::{
     ObjectFeatureStore, ObjectFeatures, ViewFeatureStore, ViewFeatures, FEAT_DIM, LOGIT_DIM,
-    NUM_VIEWS,
+    MAX_OBJECTS, NUM_VIEWS,
 };
 use vln::graph::{Connectivity, ScanGraph};
 use vln::synth::{self, Split, SynthWorld};
@@ -31,7 +31,7 @@ use vln::tokenizer::InstrTokenizer;
 use crate::error::CosmoError;
 
 use super::checkpoint::atomic_write;
-use super::runconfig::Task;
+use super::runconfig::{Task, DEFAULT_FEATURE_CACHE};
 use super::vocab::{Specials, Vocab, WordVocab, BERT_VOCAB};
 
 /// The splits a run may use, in the order they are looked for.
@@ -87,6 +87,9 @@ pub struct FilesOptions {
     pub feature_dim: Option<usize>,
     /// When given, the model's `feat_dim`, checked against the file.
     pub model_feat_dim: Option<usize>,
+    /// Viewpoints kept decoded per feature file (0: none; default
+    /// `runconfig::DEFAULT_FEATURE_CACHE`).
+    pub feature_cache: Option<usize>,
 }
 
 /// The default view-feature file of a dataset folder.
@@ -294,6 +297,7 @@ impl NavData {
             Task::Reverie => AnnTask::Reverie,
         };
         let ann_dir = vln::annotations::task_dir(ann);
+        let cache = opts.feature_cache.unwrap_or(DEFAULT_FEATURE_CACHE);
         let load = |file: &Path, detail: String| CosmoError::Load {
             file: file.display().to_string(),
             detail,
@@ -446,7 +450,7 @@ impl NavData {
                 format!("missing view features: expected an HDF5 file with one ({NUM_VIEWS}, {FEAT_DIM}) or ({NUM_VIEWS}, {}) dataset per viewpoint (set data.view_features for another name)", FEAT_DIM + LOGIT_DIM),
             ));
         }
-        let store = ViewFeatureStore::open(&feat_path).map_err(vln_err)?;
+        let store = ViewFeatureStore::open_with_cache(&feat_path, cache).map_err(vln_err)?;
         // Every viewpoint of every annotated scan must have features.
         let mut scans: Vec<&String> = graphs.keys().collect();
         scans.sort();
@@ -519,7 +523,8 @@ impl NavData {
                             "missing object features: REVERIE needs an HDF5 file with one dataset per viewpoint (objects.hdf5, as `cosmo synth` writes, or DUET's obj.avg.top3.min80_vit_base_patch16_224_imagenet.hdf5)".into(),
                         )
                     })?;
-                let store = ObjectFeatureStore::open(&path).map_err(vln_err)?;
+                let store =
+                    ObjectFeatureStore::open_with(&path, MAX_OBJECTS, cache).map_err(vln_err)?;
                 Some(Objects::Store { store, dim })
             }
         };

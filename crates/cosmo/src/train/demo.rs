@@ -21,6 +21,7 @@ use crate::error::CosmoError;
 
 use super::data::vln_err;
 use super::evaluate::evaluate;
+use super::log::note;
 use super::run::{prepare, train, RunOptions, RunOutcome};
 use super::runconfig::RunConfig;
 
@@ -32,6 +33,8 @@ pub struct DemoOptions {
     /// A tiny world and a few steps (about a minute): for tests and smoke runs.
     pub quick: bool,
     pub quiet: bool,
+    /// Train the two agents one after the other instead of side by side.
+    pub sequential: bool,
 }
 
 /// One agent's headline numbers on val_unseen (rates x100, NE in metres).
@@ -205,10 +208,10 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, CosmoError> {
         opts.quick,
     )?;
     if !opts.quiet {
-        eprintln!(
+        note(&format!(
             "demo: generating a synthetic world ({} houses)",
             cosmo_cfg.data.synth.houses
-        );
+        ));
     }
     let (cosmo_cfg, data) = prepare(&cosmo_cfg)?;
     let world_dir = cosmo_cfg.run.out_dir.join("world");
@@ -216,26 +219,60 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, CosmoError> {
     duet_cfg.model.vocab = data.vocab.len();
     duet_cfg.data = cosmo_cfg.data.clone();
     let episodes = data.split("val_unseen")?.len();
+    // Training at demo size keeps about one core busy: the two agents train
+    // side by side. Without dropout nothing in training draws from burn's
+    // shared RNG (initialisation is serialised), so each result is the one a
+    // run of its own would give; with dropout they train one after the other.
+    let side_by_side =
+        !opts.sequential && cosmo_cfg.model.dropout == 0.0 && duet_cfg.model.dropout == 0.0;
     if !opts.quiet {
-        eprintln!(
-            "demo: {} training instructions, {} val_unseen episodes in unseen houses; training COSMO",
+        note(&format!(
+            "demo: {} training instructions, {} val_unseen episodes in unseen houses; training COSMO {} DUET",
             data.split("train")?.len(),
-            episodes
-        );
+            episodes,
+            if side_by_side { "beside" } else { "then" }
+        ));
     }
-    let cosmo = run_agent("cosmo", &cosmo_cfg, &data, &world_dir, opts.quiet)?;
+    let train_one = |name: &str, cfg: &RunConfig| -> Result<AgentRun, CosmoError> {
+        let r = run_agent(name, cfg, &data, &world_dir, opts.quiet)?;
+        if !opts.quiet {
+            note(&format!(
+                "demo: {} val_unseen SR {:.1} SPL {:.1}",
+                name.to_uppercase(),
+                r.row.sr,
+                r.row.spl
+            ));
+        }
+        Ok(r)
+    };
+    let (cosmo, duet) = if side_by_side {
+        std::thread::scope(|s| {
+            // Backward passes recurse through the autograd graph: a main-sized stack.
+            let thread = |name: &str| {
+                std::thread::Builder::new()
+                    .name(name.into())
+                    .stack_size(64 << 20)
+            };
+            let c = thread("cosmo")
+                .spawn_scoped(s, || train_one("cosmo", &cosmo_cfg))
+                .expect("spawn a training thread");
+            let d = thread("duet")
+                .spawn_scoped(s, || train_one("duet", &duet_cfg))
+                .expect("spawn a training thread");
+            (c.join(), d.join())
+        })
+    } else {
+        (
+            Ok(train_one("cosmo", &cosmo_cfg)),
+            Ok(train_one("duet", &duet_cfg)),
+        )
+    };
+    let joined = |r: std::thread::Result<Result<AgentRun, CosmoError>>| {
+        r.unwrap_or_else(|p| std::panic::resume_unwind(p))
+    };
+    let (cosmo, duet) = (joined(cosmo)?, joined(duet)?);
     if !opts.quiet {
-        eprintln!(
-            "demo: COSMO val_unseen SR {:.1} SPL {:.1}; training DUET",
-            cosmo.row.sr, cosmo.row.spl
-        );
-    }
-    let duet = run_agent("duet", &duet_cfg, &data, &world_dir, opts.quiet)?;
-    if !opts.quiet {
-        eprintln!(
-            "demo: DUET val_unseen SR {:.1} SPL {:.1}; running baselines",
-            duet.row.sr, duet.row.spl
-        );
+        note("demo: running baselines");
     }
     let mut baselines = Vec::new();
     for p in [Policy::Random, Policy::Forward, Policy::ShortestToRandom] {

@@ -6,9 +6,10 @@
 
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde_json::Value;
 
 use crate::error::CosmoError;
@@ -86,6 +87,22 @@ impl JsonlLog {
     }
 }
 
+/// Every bar of the process, so that runs training side by side draw
+/// their bars one under the other instead of over each other.
+fn bars() -> &'static MultiProgress {
+    static BARS: OnceLock<MultiProgress> = OnceLock::new();
+    BARS.get_or_init(|| MultiProgress::with_draw_target(ProgressDrawTarget::stderr_with_hz(4)))
+}
+
+/// Prints a line to stderr above any progress bars.
+pub fn note(line: &str) {
+    if std::io::stderr().is_terminal() {
+        bars().println(line).ok();
+    } else {
+        eprintln!("{line}");
+    }
+}
+
 /// Progress of one phase.
 pub struct Progress {
     bar: Option<ProgressBar>,
@@ -101,11 +118,10 @@ impl Progress {
     pub fn new(label: &str, start: u64, total: u64, quiet: bool) -> Self {
         let tty = std::io::stderr().is_terminal();
         let bar = (!quiet && tty).then(|| {
-            let b =
-                ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr_with_hz(4));
+            let b = bars().add(ProgressBar::new(total));
             b.set_style(
                 ProgressStyle::with_template(
-                    "{prefix:>10} [{bar:30}] {pos}/{len} {msg} ({per_sec}, ETA {eta})",
+                    "{prefix:>20} [{bar:30}] {pos}/{len} {msg} ({per_sec}, ETA {eta})",
                 )
                 .expect("valid template")
                 .progress_chars("=> "),
@@ -142,7 +158,7 @@ impl Progress {
                 0.0
             };
             eprintln!(
-                "{:>10} {step}/{} {msg} ({rate:.2} steps/s, ETA {eta:.0}s)",
+                "{:>20} {step}/{} {msg} ({rate:.2} steps/s, ETA {eta:.0}s)",
                 self.label, self.total
             );
         }
@@ -161,15 +177,13 @@ impl Progress {
         if self.quiet {
             return;
         }
-        match &self.bar {
-            Some(b) => b.println(line),
-            None => eprintln!("{line}"),
-        }
+        note(line);
     }
 
     pub fn finish(&self) {
         if let Some(b) = &self.bar {
             b.finish_and_clear();
+            bars().remove(b);
         }
     }
 }

@@ -3,6 +3,16 @@
 //! sample are functions of the step number and resuming needs no RNG state
 //! beyond the step itself.
 
+/// burn's own random draws (weight initialisation, dropout masks) come from
+/// one process-wide generator that `Device::seed` resets. Hold this guard
+/// while seeding it and drawing from it, so that runs training side by side
+/// in threads (the demo) never re-seed it in the middle of each other's
+/// initialisation. Training draws nothing from it when dropout is 0.
+pub fn burn_rng_lock() -> std::sync::MutexGuard<'static, ()> {
+    static BURN_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    BURN_RNG.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// SplitMix64: tiny, fast, and its whole state is one u64.
 #[derive(Clone, Debug)]
 pub struct Rng {

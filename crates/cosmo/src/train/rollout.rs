@@ -2,8 +2,11 @@
 //! (follow the expert), sampled (follow the policy's own distribution, as
 //! DUET's "sample" feedback) and greedy (evaluation). Training rollouts
 //! score every step against the expert's action at the state actually
-//! reached (DAgger-style labels). With REVERIE data and the OG head, a
-//! rollout also scores object grounding and predicts each episode's object.
+//! reached (DAgger-style labels). A greedy episode ends as DUET's do: at
+//! the visited node with the highest stop probability, walking back to it
+//! when the agent stopped (or ran out of actions) elsewhere. With REVERIE
+//! data and the OG head, a rollout also scores object grounding and
+//! predicts each episode's object.
 
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
@@ -54,7 +57,8 @@ pub struct Rollout {
     pub og_targets: usize,
     pub og_correct: usize,
     /// Per episode: the highest-scoring object at its final viewpoint
-    /// (None without the OG head or objects there).
+    /// (greedy: where DUET's end rule put it; None without the OG head or
+    /// objects there).
     pub pred_objs: Vec<Option<String>>,
 }
 
@@ -104,6 +108,40 @@ fn host(t: &Tensor<2>) -> Vec<f32> {
         .expect("f32 scores")
 }
 
+fn host_mask(t: &Tensor<2, Bool>) -> Vec<bool> {
+    t.clone()
+        .into_data()
+        .try_to_vec::<bool>()
+        .expect("bool mask")
+}
+
+/// Softmax probability of the stop token (index 0) over a row's valid tokens.
+fn stop_prob(row: &[f32], ok: &[bool]) -> f32 {
+    let valid = || row.iter().zip(ok).filter(|(_, o)| **o).map(|(s, _)| *s);
+    let m = valid().fold(f32::NEG_INFINITY, f32::max);
+    let z: f32 = valid().map(|s| (s - m).exp()).sum();
+    if ok[0] {
+        (row[0] - m).exp() / z
+    } else {
+        0.0
+    }
+}
+
+/// Where a greedy episode would best have stopped: the visited node with the
+/// highest stop probability so far, and the object predicted there.
+#[derive(Clone, Debug)]
+struct StopPick {
+    prob: f32,
+    node: usize,
+    obj: Option<String>,
+}
+
+fn pick_stop(best: &mut Option<StopPick>, prob: f32, node: usize, obj: Option<String>) {
+    if best.as_ref().is_none_or(|b| prob > b.prob) {
+        *best = Some(StopPick { prob, node, obj });
+    }
+}
+
 /// Index of the best object token of row `r` (tokens `NUM_VIEWS..`), if any.
 fn best_object(scores: &[f32], v: usize, r: usize, n: usize) -> Option<usize> {
     let row = &scores[r * v + NUM_VIEWS..r * v + NUM_VIEWS + n];
@@ -135,12 +173,16 @@ pub fn rollout_og(
     let (mut og_targets, mut og_correct) = (0, 0);
     // Per row: (viewpoint, best object there) of the last observed step.
     let mut seen_obj: Vec<Option<(usize, Option<String>)>> = vec![None; b];
+    // Greedy: the viewpoint of each row's last scored step, and its best stop.
+    let mut scored_vp: Vec<Option<usize>> = vec![None; b];
+    let mut best_stop: Vec<Option<StopPick>> = vec![None; b];
     let mut steps_run = 0;
     for t in 0..max_actions {
         if env.all_done() {
             break;
         }
         let active: Vec<bool> = env.episodes().iter().map(|e| !e.done()).collect();
+        let nodes: Vec<usize> = env.episodes().iter().map(|e| e.map().current()).collect();
         for (r, e) in env.episodes().iter().enumerate() {
             visits[r].mark(e.map().current(), t + 1);
         }
@@ -153,19 +195,8 @@ pub fn rollout_og(
         let out = model.step(&mut state, &pano, &map)?;
         steps_run = t + 1;
         let g = map.tokens;
-        let scores: Vec<f32> = out
-            .fused
-            .clone()
-            .into_data()
-            .convert::<f32>()
-            .try_to_vec::<f32>()
-            .expect("f32 scores");
-        let valid: Vec<bool> = out
-            .fused_mask
-            .clone()
-            .into_data()
-            .try_to_vec::<bool>()
-            .expect("bool mask");
+        let scores = host(&out.fused);
+        let valid = host_mask(&out.fused_mask);
         let experts = if feedback == Feedback::Greedy {
             vec![Action::Stop; b]
         } else {
@@ -250,6 +281,14 @@ pub fn rollout_og(
                     rng.weighted(&w)
                 }
             };
+            if active[r] && feedback == Feedback::Greedy {
+                let obj = seen_obj[r]
+                    .as_ref()
+                    .filter(|(vp, _)| *vp == vps[r])
+                    .and_then(|(_, o)| o.clone());
+                pick_stop(&mut best_stop[r], stop_prob(row, ok), nodes[r], obj);
+                scored_vp[r] = Some(vps[r]);
+            }
             if active[r] && feedback != Feedback::Greedy {
                 decisions += 1;
                 agree += (argmax == token_of(experts[r])) as usize;
@@ -277,37 +316,65 @@ pub fn rollout_og(
         }
         env.step(&actions).map_err(vln_err)?;
     }
-    // Episodes that ended by moving (out of actions, map exhausted) stand on
-    // a viewpoint never scored: one more observation grounds the object there.
-    let unseen = |seen: &[Option<(usize, Option<String>)>], env: &NavEnv| -> bool {
-        env.episodes().iter().zip(seen).any(|(e, s)| {
-            let last = e.trajectory().last().expect("non-empty").0;
-            s.as_ref().is_some_and(|(vp, _)| *vp != last)
-        })
-    };
-    if feedback == Feedback::Greedy && model.og_head.is_some() && unseen(&seen_obj, &env) {
-        for (r, e) in env.episodes().iter().enumerate() {
-            visits[r].mark(e.map().current(), steps_run + 1);
-        }
-        let obs = env.observe();
-        let (pano, map, objects) = step_inputs_objects(data, &obs, &visits, max_step_id)?;
-        let out = model.step(&mut state, &pano, &map)?;
-        if let Some(obj_scores) = &out.objects {
-            let os = host(obj_scores);
+    if feedback == Feedback::Greedy {
+        // Episodes that ended by moving (out of actions, map exhausted) stand
+        // on a viewpoint never scored: one more observation scores its stop
+        // probability and grounds the object there.
+        let last_vp = |e: &vln::env::Episode| e.trajectory().last().expect("non-empty").0;
+        let unscored: Vec<bool> = env
+            .episodes()
+            .iter()
+            .zip(&scored_vp)
+            .map(|(e, s)| s.is_some_and(|vp| vp != last_vp(e)))
+            .collect();
+        if unscored.contains(&true) {
+            for (r, e) in env.episodes().iter().enumerate() {
+                visits[r].mark(e.map().current(), steps_run + 1);
+            }
+            let obs = env.observe();
+            let (pano, map, objects) = step_inputs_objects(data, &obs, &visits, max_step_id)?;
+            let out = model.step(&mut state, &pano, &map)?;
+            let g = map.tokens;
+            let scores = host(&out.fused);
+            let valid = host_mask(&out.fused_mask);
+            let os = out.objects.as_ref().map(host);
             for (r, o) in obs.iter().enumerate() {
-                if let (Some(objs), Some((vp, _))) = (&objects[r], &seen_obj[r]) {
-                    if *vp != o.vp {
-                        let best = best_object(&os, pano.tokens, r, objs.len());
-                        seen_obj[r] = Some((o.vp, best.map(|j| objs.obj_ids[j].clone())));
+                if !unscored[r] {
+                    continue;
+                }
+                let obj = match (&os, &objects[r]) {
+                    (Some(os), Some(objs)) => {
+                        best_object(os, pano.tokens, r, objs.len()).map(|j| objs.obj_ids[j].clone())
                     }
+                    _ => None,
+                };
+                let p = stop_prob(&scores[r * g..(r + 1) * g], &valid[r * g..(r + 1) * g]);
+                pick_stop(&mut best_stop[r], p, o.map.current(), obj);
+            }
+        }
+        // DUET's end rule: every episode ends at the visited node where its
+        // stop probability was highest (walking back there if need be);
+        // episodes still running at the action budget stop first.
+        env.step(&vec![Action::Stop; b]).map_err(vln_err)?;
+        for (r, pick) in best_stop.iter().enumerate() {
+            if let Some(p) = pick {
+                if p.node != env.episode(r).map().current() {
+                    env.end_at(r, p.node).map_err(vln_err)?;
                 }
             }
         }
     }
-    let pred_objs = seen_obj
-        .into_iter()
-        .map(|s| s.and_then(|(_, o)| o))
-        .collect();
+    let pred_objs = if feedback == Feedback::Greedy {
+        best_stop
+            .into_iter()
+            .map(|p| p.and_then(|p| p.obj))
+            .collect()
+    } else {
+        seen_obj
+            .into_iter()
+            .map(|s| s.and_then(|(_, o)| o))
+            .collect()
+    };
     Ok(Rollout {
         loss,
         env,
@@ -318,4 +385,28 @@ pub fn rollout_og(
         og_correct,
         pred_objs,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stop_probability_is_the_softmax_over_valid_tokens() {
+        // Valid logits [ln 2, ln 1, ln 5] (token 2 masked): P(stop) = 2 / 8.
+        let row = [2f32.ln(), 0.0, 100.0, 5f32.ln()];
+        let ok = [true, true, false, true];
+        assert!((stop_prob(&row, &ok) - 0.25).abs() < 1e-6);
+        assert_eq!(stop_prob(&row, &[false, true, true, true]), 0.0);
+    }
+
+    #[test]
+    fn the_first_highest_stop_probability_is_kept() {
+        let mut best = None;
+        for (p, node) in [(0.2, 0), (0.7, 3), (0.7, 4), (0.5, 5)] {
+            pick_stop(&mut best, p, node, Some(format!("obj{node}")));
+        }
+        let b = best.unwrap();
+        assert_eq!((b.prob, b.node, b.obj.as_deref()), (0.7, 3, Some("obj3")));
+    }
 }

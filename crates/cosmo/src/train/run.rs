@@ -30,9 +30,10 @@ use super::pretrain::{
     check_tasks, draw_task, mlm_loss, og_loss, sap_loss, PretrainModel, PretrainTask,
 };
 use super::reverie::{along_path, finetune_draw};
-use super::rng::{purpose, DataOrder, Rng};
+use super::rng::{burn_rng_lock, purpose, DataOrder, Rng};
 use super::rollout::{rollout_og, Feedback, OgLoss};
 use super::runconfig::{RunConfig, Task};
+use super::schedule::materialize;
 use super::trainer::{run_phase, save_state, PhaseSpec, PhaseSummary, StepInfo, TrainerState};
 
 /// Builds the run's data by `data.source`: a synthetic world generated
@@ -65,6 +66,7 @@ pub fn prepare(cfg: &RunConfig) -> Result<(RunConfig, NavData), CosmoError> {
                     vocab: d.vocab.clone(),
                     view_features: d.view_features.clone(),
                     feature_dim: d.feature_dim,
+                    feature_cache: Some(d.feature_cache),
                     model_feat_dim: Some(cfg.model.feat_dim),
                 },
                 cfg.run.task,
@@ -134,17 +136,23 @@ pub fn pretrain(
         });
     }
     let device = train_device();
-    device.seed(Rng::stream(cfg.run.seed, purpose::INIT, 0).next_u64());
-    let model = PretrainModel::new(
-        cfg.model.init(&device),
-        cfg.model.hidden,
-        cfg.model.vocab,
-        if p.mrc > 0.0 { data.logit_dim() } else { 0 },
-        &device,
-    );
+    let model = {
+        let _rng = burn_rng_lock();
+        device.seed(Rng::stream(cfg.run.seed, purpose::INIT, 0).next_u64());
+        let m = PretrainModel::new(
+            cfg.model.init(&device),
+            cfg.model.hidden,
+            cfg.model.vocab,
+            if p.mrc > 0.0 { data.logit_dim() } else { 0 },
+            &device,
+        );
+        materialize(&m);
+        m
+    };
     let train = data.split("train")?;
     let mut order = DataOrder::new(cfg.run.seed, train.len());
     let spec = PhaseSpec {
+        run: &cfg.run.name,
         phase: "pretrain",
         steps: p.steps,
         optim: &p.optim,
@@ -228,8 +236,11 @@ pub fn finetune(
     let model = match init {
         Some(m) => m,
         None => {
+            let _rng = burn_rng_lock();
             device.seed(Rng::stream(cfg.run.seed, purpose::INIT, 1).next_u64());
-            cfg.model.init(&device)
+            let m = cfg.model.init(&device);
+            materialize(&m);
+            m
         }
     };
     let train = data.split("train")?;
@@ -238,6 +249,7 @@ pub fn finetune(
     let reverie = data.task == Task::Reverie;
     let endpoint_seed = cfg.run.seed ^ 0xF1;
     let spec = PhaseSpec {
+        run: &cfg.run.name,
         phase: "finetune",
         steps: f.steps,
         optim: &f.optim,
@@ -443,7 +455,8 @@ pub fn pretrain_run(
     Ok((m, s, log_path))
 }
 
-/// Loads a fine-tuned checkpoint and evaluates it greedily on `split`.
+/// Loads a fine-tuning (or pretraining) checkpoint and evaluates it
+/// greedily on `split`.
 pub fn eval_checkpoint(
     cfg: &RunConfig,
     data: &NavData,

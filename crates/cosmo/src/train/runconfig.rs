@@ -103,8 +103,15 @@ pub struct DataSection {
     /// Files: feature columns used, the first ones of the file's 768
     /// (ImageNet logits after them are never features); default 768.
     pub feature_dim: Option<usize>,
+    /// Files: viewpoints kept decoded in memory per feature file (an LRU);
+    /// 0 decodes on every read. Real R2R has about 10.5k viewpoints, ~1.1 GB
+    /// at 768 columns: setting it above that reads each one once.
+    pub feature_cache: usize,
     pub synth: SynthSection,
 }
+
+/// Viewpoints cached by default: 1024 x 36 x 1768 f32 is ~260 MB at most.
+pub const DEFAULT_FEATURE_CACHE: usize = 1024;
 
 impl Default for DataSection {
     fn default() -> Self {
@@ -115,6 +122,7 @@ impl Default for DataSection {
             vocab: None,
             view_features: None,
             feature_dim: None,
+            feature_cache: DEFAULT_FEATURE_CACHE,
             synth: SynthSection::default(),
         }
     }

@@ -39,6 +39,20 @@ pub fn param_ids<M: Module>(m: &M) -> Vec<(ParamId, usize)> {
     v.0
 }
 
+/// Draws every lazily initialised parameter now. burn initialises a
+/// parameter at its first use, so without this the initial weights would
+/// come from whatever seed the random generator holds at the first forward
+/// pass (for runs side by side: another thread's).
+pub fn materialize<M: Module>(m: &M) {
+    struct V;
+    impl ModuleVisitor for V {
+        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+            let _ = p.val();
+        }
+    }
+    m.visit(&mut V);
+}
+
 fn norm_sq_of<const D: usize>(g: &GradientsParams, id: ParamId) -> Option<f64> {
     g.get::<D>(id)
         .map(|t| t.square().sum().into_scalar::<f32>() as f64)

@@ -19,11 +19,13 @@ use crate::error::CosmoError;
 
 use super::checkpoint;
 use super::log::{JsonlLog, Progress};
-use super::rng::{purpose, Rng};
+use super::rng::{burn_rng_lock, purpose, Rng};
 use super::runconfig::OptimSection;
 use super::schedule::{adamw, clip_global_norm, lr_at};
 
 pub struct PhaseSpec<'a> {
+    /// The run's name: labels the progress bar (runs may train side by side).
+    pub run: &'a str,
     pub phase: &'static str,
     pub steps: u64,
     pub optim: &'a OptimSection,
@@ -124,16 +126,20 @@ where
     }
     let device = model_device(&model);
     let start = state.step;
-    let mut progress = Progress::new(spec.phase, start, spec.steps, spec.quiet);
+    let label = format!("{} {}", spec.run, spec.phase);
+    let mut progress = Progress::new(&label, start, spec.steps, spec.quiet);
     if let Some(s) = resumed_from {
-        progress.println(&format!("{}: resumed at step {s}", spec.phase));
+        progress.println(&format!("{label}: resumed at step {s}"));
     }
     let started = Instant::now();
     let mut samples = 0usize;
     let mut losses = Vec::new();
     let mut window = (0.0f64, 0u64);
     for step in start..spec.steps {
-        device.seed(Rng::stream(spec.seed, purpose::DROPOUT, step).next_u64());
+        {
+            let _rng = burn_rng_lock();
+            device.seed(Rng::stream(spec.seed, purpose::DROPOUT, step).next_u64());
+        }
         let mut rng = Rng::stream(spec.seed, purpose::SAMPLE, step);
         let (loss, info) = step_fn(&model, step, &mut rng)?;
         let loss_v = tensor_value(&loss);
