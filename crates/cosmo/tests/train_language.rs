@@ -53,7 +53,7 @@ mlm = 0.0
 sap = 1.0
 mrc = 0.0
 log_every = 1
-optim = {{ lr = 1e-3, warmup = 5, weight_decay = 0.0, grad_clip = 5.0 }}
+optim = {{ lr = 2e-3, warmup = 5, weight_decay = 0.0, grad_clip = 5.0 }}
 [finetune]
 steps = 1
 batch = 2
