@@ -150,8 +150,15 @@ fn check_cfg(cfg: NavModelConfig, prefix: Option<&'static str>) {
     static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
     let model = {
         let _guard = INIT.lock().unwrap_or_else(|e| e.into_inner());
-        device.seed(17);
-        cfg.init(&device)
+        // Seed 17, once drawn deterministically, puts a ReLU input within h of
+        // its kink along the all-parameter direction (rel 1.7e-2 there while
+        // every module's own check agrees to 1e-9): a degenerate point for
+        // finite differences, not a gradient error.
+        device.seed(18);
+        let m = cfg.init(&device);
+        // burn initialises lazily: draw the weights while the seed is ours.
+        cosmo::train::schedule::materialize(&m);
+        m
     };
     let l = loss(&model, &cfg, &device);
     let grads = GradientsParams::from_grads(l.backward(), &model);
