@@ -150,10 +150,10 @@ fn check_cfg(cfg: NavModelConfig, prefix: Option<&'static str>) {
     static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
     let model = {
         let _guard = INIT.lock().unwrap_or_else(|e| e.into_inner());
-        // Seed 17, once drawn deterministically, puts a ReLU input within h of
-        // its kink along the all-parameter direction (rel 1.7e-2 there while
-        // every module's own check agrees to 1e-9): a degenerate point for
-        // finite differences, not a gradient error.
+        // Seed 17, once drawn deterministically, fails the all-parameter check
+        // (rel 1.7e-2) while every module's own check agrees to 1e-9, which
+        // the sum of directional derivatives cannot do unless the finite
+        // difference crosses a kink (most likely a ReLU input within h).
         device.seed(18);
         let m = cfg.init(&device);
         // burn initialises lazily: draw the weights while the seed is ours.

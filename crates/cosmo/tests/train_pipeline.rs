@@ -3,7 +3,7 @@
 
 use cosmo::burn::module::Module;
 use cosmo::burn::prelude::Device;
-use cosmo::train::evaluate::evaluate;
+use cosmo::train::checkpoint::load_nav;
 use cosmo::train::run::{eval_checkpoint, prepare, pretrain_run, train, RunOptions};
 use cosmo::train::runconfig::RunConfig;
 
@@ -89,9 +89,25 @@ fn tiny_run_trains_and_evaluates() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// Every float parameter of a module, in visiting order.
+fn floats<M: Module>(m: &M) -> Vec<f32> {
+    use cosmo::burn::module::{ModuleVisitor, Param};
+    use cosmo::burn::prelude::Tensor;
+    struct All(Vec<f32>);
+    impl ModuleVisitor for All {
+        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+            let d = p.val().into_data().convert::<f32>();
+            self.0.extend(d.as_slice::<f32>().unwrap());
+        }
+    }
+    let mut v = All(Vec::new());
+    m.visit(&mut v);
+    v.0
+}
+
 /// `cosmo eval` on a pretraining checkpoint (navigation weights stored under
-/// `nav.` beside the pretraining heads) walks exactly as the model
-/// pretraining returned.
+/// `nav.` beside the pretraining heads) loads exactly the weights
+/// pretraining returned, and evaluates.
 #[test]
 fn pretraining_checkpoint_evaluates_as_the_pretrained_model() {
     let dir = std::env::temp_dir().join(format!("cosmo_pretrain_eval_{}", std::process::id()));
@@ -102,14 +118,13 @@ fn pretraining_checkpoint_evaluates_as_the_pretrained_model() {
         ..RunOptions::scratch()
     };
     let (model, _, _) = pretrain_run(&cfg, &data, &opts).unwrap();
-    let device = Device::default();
-    let direct = evaluate(&model.valid(), &data, "val_unseen", 32, 0, 10, &device).unwrap();
-    let loaded = eval_checkpoint(&cfg, &data, &dir.join("pretrain_last"), "val_unseen").unwrap();
-    assert!(direct.episodes > 0);
-    assert_eq!(direct.episodes, loaded.episodes);
-    for (a, b) in direct.predictions.iter().zip(&loaded.predictions) {
-        assert_eq!(a.instr_id, b.instr_id);
-        assert_eq!(a.trajectory, b.trajectory, "{}", a.instr_id);
-    }
+    let base = dir.join("pretrain_last");
+    let loaded = load_nav(&base, Some(&cfg.model), &Device::default()).unwrap();
+    let (a, b) = (floats(&model.valid()), floats(&loaded));
+    assert!(!a.is_empty());
+    assert_eq!(a.len(), b.len());
+    assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+    let ev = eval_checkpoint(&cfg, &data, &base, "val_unseen").unwrap();
+    assert_eq!(ev.episodes, data.split("val_unseen").unwrap().len());
     std::fs::remove_dir_all(&dir).ok();
 }
