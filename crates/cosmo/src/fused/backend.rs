@@ -248,33 +248,41 @@ impl<B: FusedBackend + FusedGradKernels> Backward<B, 3> for LayerNormBackward {
     }
 }
 
-#[derive(Debug)]
-struct GeluBackward;
+/// The element-wise activations whose backward needs only their input x.
+#[derive(Clone, Copy, Debug)]
+enum Act {
+    Gelu,
+    Silu,
+    Softplus(f64),
+}
 
-impl<B: FusedBackend + FusedGradKernels> Backward<B, 1> for GeluBackward {
-    type State = NodeId;
+impl Act {
+    fn forward<B: FusedBackend>(self, x: FloatTensor<B>) -> FloatTensor<B> {
+        match self {
+            Act::Gelu => B::fused_gelu(x),
+            Act::Silu => B::fused_silu(x),
+            Act::Softplus(beta) => B::fused_softplus(x, beta),
+        }
+    }
 
-    fn backward(
+    fn backward<B: FusedGradKernels>(
         self,
-        ops: Ops<Self::State, 1>,
-        grads: &mut Gradients,
-        checkpointer: &mut Checkpointer,
-    ) {
-        let grad = grads.consume::<B>(&ops.node);
-        let x = checkpointer.retrieve_node_output::<FloatTensor<B>>(ops.state);
-        let [parent] = ops.parents;
-        if let Some(node) = parent {
-            grads.register::<B>(node.id, B::fused_gelu_backward(x, grad));
+        x: FloatTensor<B>,
+        gy: FloatTensor<B>,
+    ) -> FloatTensor<B> {
+        match self {
+            Act::Gelu => B::fused_gelu_backward(x, gy),
+            Act::Silu => B::fused_silu_backward(x, gy),
+            Act::Softplus(beta) => B::fused_softplus_backward(x, gy, beta),
         }
     }
 }
 
-/// SiLU (beta None) or softplus(beta): both need only their input x.
 #[derive(Debug)]
 struct ActBackward;
 
 impl<B: FusedBackend + FusedGradKernels> Backward<B, 1> for ActBackward {
-    type State = (NodeId, Option<f64>);
+    type State = (NodeId, Act);
 
     fn backward(
         self,
@@ -283,38 +291,30 @@ impl<B: FusedBackend + FusedGradKernels> Backward<B, 1> for ActBackward {
         checkpointer: &mut Checkpointer,
     ) {
         let grad = grads.consume::<B>(&ops.node);
-        let (x, beta) = ops.state;
+        let (x, act) = ops.state;
         let x = checkpointer.retrieve_node_output::<FloatTensor<B>>(x);
         let [parent] = ops.parents;
         if let Some(node) = parent {
-            let dx = match beta {
-                None => B::fused_silu_backward(x, grad),
-                Some(beta) => B::fused_softplus_backward(x, grad, beta),
-            };
-            grads.register::<B>(node.id, dx);
+            grads.register::<B>(node.id, act.backward::<B>(x, grad));
         }
     }
 }
 
-/// `B::fused_silu` (beta None) or `B::fused_softplus` under autodiff.
+/// A fused activation under autodiff: its input is checkpointed for the backward.
 fn act<B: FusedBackend + FusedGradKernels, C: CheckpointStrategy>(
     x: FloatTensor<Autodiff<B, C>>,
-    beta: Option<f64>,
+    act: Act,
 ) -> FloatTensor<Autodiff<B, C>> {
-    let fwd = |x| match beta {
-        None => B::fused_silu(x),
-        Some(beta) => B::fused_softplus(x, beta),
-    };
     match ActBackward
         .prepare::<C>([x.node()])
         .compute_bound()
         .stateful()
     {
         OpsKind::Tracked(mut prep) => {
-            let state = (prep.checkpoint(&x), beta);
-            prep.finish(state, fwd(x.into_primitive()))
+            let state = (prep.checkpoint(&x), act);
+            prep.finish(state, act.forward::<B>(x.into_primitive()))
         }
-        OpsKind::UnTracked(prep) => prep.finish(fwd(x.into_primitive())),
+        OpsKind::UnTracked(prep) => prep.finish(act.forward::<B>(x.into_primitive())),
     }
 }
 
@@ -386,25 +386,15 @@ impl<B: FusedBackend + FusedGradKernels, C: CheckpointStrategy> FusedBackend for
     }
 
     fn fused_gelu(x: FloatTensor<Self>) -> FloatTensor<Self> {
-        match GeluBackward
-            .prepare::<C>([x.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(mut prep) => {
-                let state = prep.checkpoint(&x);
-                prep.finish(state, B::fused_gelu(x.into_primitive()))
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::fused_gelu(x.into_primitive())),
-        }
+        act::<B, C>(x, Act::Gelu)
     }
 
     fn fused_silu(x: FloatTensor<Self>) -> FloatTensor<Self> {
-        act::<B, C>(x, None)
+        act::<B, C>(x, Act::Silu)
     }
 
     fn fused_softplus(x: FloatTensor<Self>, beta: f64) -> FloatTensor<Self> {
-        act::<B, C>(x, Some(beta))
+        act::<B, C>(x, Act::Softplus(beta))
     }
 
     fn fused_masked_softmax(
