@@ -2,7 +2,8 @@
 Rust crate but following its modules one for one, so that weights exported
 by `cosmo bench --export` (burn names, linear weights [in, out]) run here
 unchanged. The selective scans are the usual sequential loop over time
-(Mamba's selective_scan_ref); CS3's text parts run once per episode.
+(Mamba's selective_scan_ref); CS3's text parts and the cross-attention keys
+and values of the text run once per episode, as in the Rust crate.
 """
 
 import math
@@ -32,15 +33,21 @@ class Cosmo:
     def ln(self, name, x):
         return F.layer_norm(x, (x.shape[-1],), self.p[name + ".gamma"], self.p[name + ".beta"], self.eps)
 
-    def attn(self, name, q_in, kv, mask_add, bias=None):
+    def key_values(self, name, kv):  # -> (k^T [B,H,hd,Sk], v [B,H,Sk,hd])
+        b, sk, d = kv.shape
+        h = self.heads
+        hd = d // h
+        k = self.lin(name + ".key", kv).view(b, sk, h, hd).transpose(1, 2)
+        v = self.lin(name + ".value", kv).view(b, sk, h, hd).transpose(1, 2)
+        return k.transpose(2, 3), v
+
+    def attn(self, name, q_in, kv, mask_add, bias=None, kv_done=None):
         b, sq, d = q_in.shape
-        sk = kv.shape[1]
         h = self.heads
         hd = d // h
         q = self.lin(name + ".query", q_in).view(b, sq, h, hd).transpose(1, 2)
-        k = self.lin(name + ".key", kv).view(b, sk, h, hd).transpose(1, 2)
-        v = self.lin(name + ".value", kv).view(b, sk, h, hd).transpose(1, 2)
-        logits = q @ k.transpose(2, 3) * (1.0 / math.sqrt(hd)) + mask_add
+        k_t, v = kv_done if kv_done is not None else self.key_values(name, kv)
+        logits = q @ k_t * (1.0 / math.sqrt(hd)) + mask_add
         if bias is not None:
             logits = logits + bias.unsqueeze(1)
         ctx = torch.softmax(logits, -1) @ v
@@ -57,8 +64,9 @@ class Cosmo:
         x = self.ln(name + ".attn_norm", x + self.attn(name + ".attn", x, x, mask_add, bias))
         return self.ln(name + ".ffn_norm", x + self.ffn(name + ".ffn", x))
 
-    def cross_modal(self, name, x, mask_add, bias, text, text_mask_add):
-        x = self.ln(name + ".cross.norm", x + self.attn(name + ".cross.attn", x, text, text_mask_add))
+    def cross_modal(self, name, x, mask_add, bias, text_kv, text_mask_add):
+        a = self.attn(name + ".cross.attn", x, None, text_mask_add, kv_done=text_kv)
+        x = self.ln(name + ".cross.norm", x + a)
         return self.layer(name + ".layer", x, mask_add, bias)
 
     @staticmethod
@@ -181,6 +189,7 @@ class Cosmo:
         stages = self.cfg[which + "_stages"]
         ma = self.mask_add(mask)
         cs3 = iter(ep["cs3_" + which])
+        kvs = iter(ep["kv_" + which])
         for i, st in enumerate(stages):
             name = f"{which}.stages.{i}"
             if st == "self_attn":
@@ -190,7 +199,7 @@ class Cosmo:
             elif st == "rss":
                 x = self.rss(name, x, mask)
             elif st == "cross_modal":
-                x = self.cross_modal(name, x, ma, bias, ep["text"], ep["text_mask_add"])
+                x = self.cross_modal(name, x, ma, bias, next(kvs), ep["text_mask_add"])
             else:
                 raise ValueError(f"stage {st} is not part of COSMO")
         return x
@@ -205,12 +214,17 @@ class Cosmo:
         ids = torch.tensor(text["ids"]).view(b, l)
         mask = torch.tensor(text["mask"]).view(b, l)
         enc = self.text(ids, mask)
-        cs3 = {}
+        cs3, kv = {}, {}
         for which in ("global", "local"):
+            stages = list(enumerate(self.cfg[which + "_stages"]))
             cs3[which] = [self.cs3_text(f"{which}.stages.{i}", enc, mask)
-                          for i, s in enumerate(self.cfg[which + "_stages"]) if s == "cs3"]
+                          for i, s in stages if s == "cs3"]
+            # Cross-attention keys and values of the text, once per episode.
+            kv[which] = [self.key_values(f"{which}.stages.{i}.cross.attn", enc)
+                         for i, s in stages if s == "cross_modal"]
         return {"batch": b, "text": enc, "text_mask_add": self.mask_add(mask),
                 "cs3_global": cs3["global"], "cs3_local": cs3["local"],
+                "kv_global": kv["global"], "kv_local": kv["local"],
                 "obs": {}, "nodes": {}}
 
     def step(self, ep, pano, mp):

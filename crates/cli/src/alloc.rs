@@ -16,13 +16,22 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 const ARENA_EAGER_COMMIT: libmimalloc_sys::mi_option_t = 4;
 const PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 
-/// Call first thing in `main`. Environment variables (`MIMALLOC_PURGE_DELAY`,
-/// ...) still win: an option set by the environment is left alone.
+/// Call first thing in `main`. An option the environment sets
+/// (`MIMALLOC_PURGE_DELAY`, `MIMALLOC_ARENA_EAGER_COMMIT`) is left alone.
+///
+/// `mi_option_set`, not `mi_option_set_default`: mimalloc has read its
+/// options by the time `main` runs, and a default set after that is ignored
+/// (`cosmo bench --only nav1`: 8.8 ms with set_default, 7.2 ms with set or
+/// with the environment variable).
 pub fn tune() {
-    // SAFETY: plain option setters; called before any other thread exists.
-    unsafe {
-        libmimalloc_sys::mi_option_set_default(PURGE_DELAY, -1);
-        libmimalloc_sys::mi_option_set_default(ARENA_EAGER_COMMIT, 1);
+    for (option, value, var) in [
+        (PURGE_DELAY, -1, "MIMALLOC_PURGE_DELAY"),
+        (ARENA_EAGER_COMMIT, 1, "MIMALLOC_ARENA_EAGER_COMMIT"),
+    ] {
+        if std::env::var_os(var).is_none() {
+            // SAFETY: a plain option setter, called before any other thread exists.
+            unsafe { libmimalloc_sys::mi_option_set(option, value) };
+        }
     }
 }
 

@@ -43,10 +43,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("  {k:<20}{v:>12}");
     }
     println!(
-        "MACs (text + 1 step)  {:>12} ({:.3} G; CS3 text parts {:.3} G)",
+        "MACs (text + 1 step)  {:>12} ({:.3} G; branch text parts {:.3} G)",
         info.macs,
         info.macs as f64 / 1e9,
-        info.macs_cs3_text as f64 / 1e9
+        info.macs_text_parts as f64 / 1e9
     );
     for (k, v) in &info.macs_by_module {
         println!("  {k:<20}{v:>12}");

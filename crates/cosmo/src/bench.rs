@@ -17,6 +17,7 @@ use burn::tensor::activation;
 use serde::Serialize;
 use serde_json::{json, Value};
 
+use crate::branch::StageText;
 use crate::config::NavModelConfig;
 use crate::error::CosmoError;
 use crate::inputs::{MapBatch, NodeKind, PanoBatch, TextBatch};
@@ -52,7 +53,7 @@ pub struct BenchReport {
     pub backend: String,
     pub threads: usize,
     pub repeats: Repeats,
-    /// Text encoder plus the once-per-episode CS3 text parts, 8 x 40 tokens.
+    /// Text encoder plus the branches' once-per-episode text parts, 8 x 40 tokens.
     pub text_encode_ms_b1: f64,
     pub text_encode_ms_b8: f64,
     /// One step on the probe inputs, text already encoded.
@@ -299,7 +300,13 @@ pub fn text_encode_ms(model: &NavModel, b: usize, reps: usize, device: &Device) 
         |_| {
             let st = model.begin_episode(&inp.text, device).unwrap();
             sync(st.text);
-            sync(st.cs3_local.last().unwrap().h.clone());
+            for part in st.global_text.iter().chain(&st.local_text) {
+                match part {
+                    StageText::Cs3(t) => sync(t.h.clone()),
+                    StageText::KeyValues(kv) => sync(kv.values.clone()),
+                    StageText::Nothing => {}
+                }
+            }
         },
     )
 }

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::blocks::attention::{
     additive_mask, CrossAttentionLayer, CrossAttentionLayerConfig, CrossModalLayer,
-    CrossModalLayerConfig, TransformerLayer, TransformerLayerConfig,
+    CrossModalLayerConfig, KeyValues, TransformerLayer, TransformerLayerConfig,
 };
 use crate::blocks::ssm::{Cs3, Cs3Text, MambaBlock, Rss, SsmConfig};
 
@@ -115,13 +115,48 @@ impl BranchConfig {
     }
 }
 
+/// What a stage computes from the text once per episode.
+#[derive(Clone, Debug)]
+pub enum StageText {
+    /// Stages that read the raw text, or none.
+    Nothing,
+    Cs3(Cs3Text),
+    /// Cross-attention keys and values (CrossModal, CrossAttn).
+    KeyValues(KeyValues),
+}
+
+impl StageText {
+    /// Per-stage parts of two row blocks of one batch, stacked (first rows first).
+    pub fn cat_rows(first: Vec<StageText>, second: Vec<StageText>) -> Vec<StageText> {
+        assert_eq!(first.len(), second.len(), "one StageText per stage");
+        first
+            .into_iter()
+            .zip(second)
+            .map(|pair| match pair {
+                (StageText::Nothing, StageText::Nothing) => StageText::Nothing,
+                (StageText::Cs3(a), StageText::Cs3(b)) => StageText::Cs3(Cs3Text {
+                    h: Tensor::cat(vec![a.h, b.h], 0),
+                    u_last: Tensor::cat(vec![a.u_last, b.u_last], 0),
+                }),
+                (StageText::KeyValues(a), StageText::KeyValues(b)) => {
+                    StageText::KeyValues(KeyValues {
+                        keys_t: Tensor::cat(vec![a.keys_t, b.keys_t], 0),
+                        values: Tensor::cat(vec![a.values, b.values], 0),
+                    })
+                }
+                _ => panic!("text parts of different stages"),
+            })
+            .collect()
+    }
+}
+
 /// The text as a branch sees it during one step.
 pub struct TextContext<'a> {
     pub text: Tensor<3>,
     pub mask: &'a Tensor<2, Bool>,
     pub mask_add: Tensor<4>,
-    /// One entry per CS3 stage of the branch, in order ([`Branch::encode_text`]).
-    pub cs3: &'a [Cs3Text],
+    /// One entry per stage of the branch ([`Branch::encode_text`]).
+    pub stages: &'a [StageText],
 }
 
 fn stage_name(block: &StageBlock) -> &'static str {
@@ -138,16 +173,24 @@ fn stage_name(block: &StageBlock) -> &'static str {
 }
 
 impl Branch {
-    /// The once-per-episode text parts of the CS3 stages.
-    pub fn encode_text(&self, text: Tensor<3>, mask: &Tensor<2, Bool>) -> Vec<Cs3Text> {
+    /// The once-per-episode text parts of every stage.
+    pub fn encode_text(&self, text: Tensor<3>, mask: &Tensor<2, Bool>) -> Vec<StageText> {
         self.stages
             .iter()
-            .filter_map(|s| match s {
+            .map(|s| match s {
                 StageBlock::Cs3(cs3) => {
                     let _scope = crate::cost::scope("cs3_text");
-                    Some(cs3.encode_text(text.clone(), mask))
+                    StageText::Cs3(cs3.encode_text(text.clone(), mask))
                 }
-                _ => None,
+                StageBlock::CrossModal(l) => {
+                    let _scope = crate::cost::scope("cross_modal_text");
+                    StageText::KeyValues(l.cross.encode_text(text.clone()))
+                }
+                StageBlock::CrossAttn(l) => {
+                    let _scope = crate::cost::scope("cross_attn_text");
+                    StageText::KeyValues(l.encode_text(text.clone()))
+                }
+                _ => StageText::Nothing,
             })
             .collect()
     }
@@ -161,30 +204,32 @@ impl Branch {
         text: &TextContext,
     ) -> Tensor<3> {
         let mask_add = additive_mask(mask);
-        let mut cs3 = text.cs3.iter();
+        assert_eq!(
+            text.stages.len(),
+            self.stages.len(),
+            "one StageText per stage (Branch::encode_text)"
+        );
         let mut x = x;
-        for block in &self.stages {
+        for (block, part) in self.stages.iter().zip(text.stages) {
             let _scope = crate::cost::scope(stage_name(block));
-            x = match block {
-                StageBlock::SelfAttn(l) => l.forward(x, mask_add.clone(), bias.clone()),
-                StageBlock::Cs3(c) => c.forward(
-                    x,
-                    cs3.next()
-                        .expect("one Cs3Text per CS3 stage (Branch::encode_text)"),
-                ),
-                StageBlock::Rss(r) => r.forward(x, mask),
-                StageBlock::CrossModal(l) => l.forward(
-                    x,
-                    mask_add.clone(),
-                    bias.clone(),
-                    text.text.clone(),
-                    text.mask_add.clone(),
-                ),
-                StageBlock::Mamba(m) => m.forward(x, mask),
-                StageBlock::ConcatBiMamba(m) => {
+            x = match (block, part) {
+                (StageBlock::SelfAttn(l), _) => l.forward(x, mask_add.clone(), bias.clone()),
+                (StageBlock::Cs3(c), StageText::Cs3(t)) => c.forward(x, t),
+                (StageBlock::Rss(r), _) => r.forward(x, mask),
+                (StageBlock::CrossModal(l), StageText::KeyValues(kv)) => {
+                    l.forward(x, mask_add.clone(), bias.clone(), kv, text.mask_add.clone())
+                }
+                (StageBlock::Mamba(m), _) => m.forward(x, mask),
+                (StageBlock::ConcatBiMamba(m), _) => {
                     m.forward_concat(x, mask, text.text.clone(), text.mask)
                 }
-                StageBlock::CrossAttn(l) => l.forward(x, text.text.clone(), text.mask_add.clone()),
+                (StageBlock::CrossAttn(l), StageText::KeyValues(kv)) => {
+                    l.forward(x, kv, text.mask_add.clone())
+                }
+                (b, _) => panic!(
+                    "stage {} got the text parts of another stage (Branch::encode_text)",
+                    stage_name(b)
+                ),
             };
         }
         x

@@ -55,6 +55,12 @@ pub fn measure<R>(f: impl FnOnce() -> R) -> (R, MacReport) {
     )
 }
 
+/// Whether [`measure`] is counting on this thread (work moved to another
+/// thread would escape the count).
+pub fn is_measuring() -> bool {
+    COUNTER.with(|c| c.borrow().is_some())
+}
+
 /// Adds `macs` to the current module path (no-op when not measuring).
 pub fn add(macs: u64) {
     COUNTER.with(|c| {

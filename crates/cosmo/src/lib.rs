@@ -14,6 +14,7 @@ pub mod layout;
 pub mod model;
 pub mod node;
 pub mod ops;
+pub mod par;
 pub mod probe;
 pub mod scan;
 pub mod simd;

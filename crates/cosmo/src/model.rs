@@ -10,8 +10,7 @@ use burn::prelude::*;
 use burn::tensor::activation;
 
 use crate::blocks::attention::{additive_mask, layer_norm};
-use crate::blocks::ssm::Cs3Text;
-use crate::branch::{Branch, TextContext};
+use crate::branch::{Branch, StageText, TextContext};
 use crate::config::{GhostMode, NavModelConfig};
 use crate::embed::{ViewEmbedding, ViewEmbeddingConfig};
 use crate::error::CosmoError;
@@ -19,6 +18,7 @@ use crate::heads::{fuse, ScoreHead, ScoreHeadConfig};
 use crate::inputs::{MapBatch, NodeKind, PanoBatch, TextBatch};
 use crate::node::{NodeEncoder, NodeEncoderConfig};
 use crate::ops::{self, MASKED};
+use crate::par::Par;
 use crate::text::{TextEncoder, TextEncoderConfig};
 
 #[derive(Module, Debug)]
@@ -91,15 +91,16 @@ impl NavModelConfig {
 }
 
 /// What the model carries across the steps of a batch of episodes: the text
-/// encoding, the CS3 text parts, and the node / observation caches.
+/// encoding, the branches' text parts, and the node / observation caches.
 /// Under autodiff the cached tensors keep their graph, so a teacher-forced
 /// episode is one graph and one backward.
 pub struct EpisodeState {
     pub batch: usize,
     pub text: Tensor<3>,
     pub text_mask: Tensor<2, Bool>,
-    pub cs3_global: Vec<Cs3Text>,
-    pub cs3_local: Vec<Cs3Text>,
+    /// Each branch's once-per-episode text parts, one per stage.
+    pub global_text: Vec<StageText>,
+    pub local_text: Vec<StageText>,
     /// Blocks of observation rows [rows, D] (view embeddings for COSMO's
     /// ghost encoding, panorama-encoder outputs for DUET's).
     obs_blocks: Vec<Tensor<2>>,
@@ -160,11 +161,16 @@ fn float_tensor<const D: usize>(v: &[f32], shape: [usize; D], device: &Device) -
 }
 
 impl NavModel {
+    /// How this model's steps use the threads ([`Par`]).
+    fn par(&self) -> Par {
+        Par::for_weights(self.global_pos.weight.val())
+    }
+
     fn d(&self) -> usize {
         self.global_pos.weight.dims()[1]
     }
 
-    /// Encodes the instructions and the CS3 text parts (once per episode).
+    /// Encodes the instructions and the branches' text parts (once per episode).
     pub fn begin_episode(
         &self,
         text: &TextBatch,
@@ -172,23 +178,35 @@ impl NavModel {
     ) -> Result<EpisodeState, CosmoError> {
         text.validate()?;
         let (b, l) = (text.batch, text.len);
-        let ids = int_tensor(text.ids.clone(), [b, l], device);
         let mask = bool_tensor(&text.mask, [b, l], device);
-        let enc = self.text.forward(ids, &mask);
-        let cs3_global = {
-            let _s = crate::cost::scope("global");
-            self.global.encode_text(enc.clone(), &mask)
-        };
-        let cs3_local = {
-            let _s = crate::cost::scope("local");
-            self.local.encode_text(enc.clone(), &mask)
+        let par = self.par();
+        let (enc, global_text, local_text) = if par.side_by_side() && b >= 2 {
+            // Rows are independent: each half of the batch on its own thread.
+            let h = b / 2;
+            let half = |r0: usize, r1: usize| {
+                let rows = r0 * l..r1 * l;
+                self.encode_text_parts(
+                    Par::OFF,
+                    int_tensor(text.ids[rows.clone()].to_vec(), [r1 - r0, l], device),
+                    &bool_tensor(&text.mask[rows], [r1 - r0, l], device),
+                )
+            };
+            let ((e0, g0, l0), (e1, g1, l1)) = par.join(|| half(0, h), || half(h, b));
+            (
+                Tensor::cat(vec![e0, e1], 0),
+                StageText::cat_rows(g0, g1),
+                StageText::cat_rows(l0, l1),
+            )
+        } else {
+            let ids = int_tensor(text.ids.clone(), [b, l], device);
+            par.serial(|| self.encode_text_parts(par, ids, &mask))
         };
         Ok(EpisodeState {
             batch: b,
             text: enc,
             text_mask: mask,
-            cs3_global,
-            cs3_local,
+            global_text,
+            local_text,
             obs_blocks: Vec::new(),
             obs_rows: 0,
             obs_index: HashMap::new(),
@@ -196,6 +214,27 @@ impl NavModel {
             node_rows: 0,
             node_index: HashMap::new(),
         })
+    }
+
+    /// The text encoder, then the two branches' text parts (side by side).
+    fn encode_text_parts(
+        &self,
+        par: Par,
+        ids: Tensor<2, Int>,
+        mask: &Tensor<2, Bool>,
+    ) -> (Tensor<3>, Vec<StageText>, Vec<StageText>) {
+        let enc = self.text.forward(ids, mask);
+        let (global_text, local_text) = par.join(
+            || {
+                let _s = crate::cost::scope("global");
+                self.global.encode_text(enc.clone(), mask)
+            },
+            || {
+                let _s = crate::cost::scope("local");
+                self.local.encode_text(enc.clone(), mask)
+            },
+        );
+        (enc, global_text, local_text)
     }
 
     /// One navigation step: scores for every map token (and objects).
@@ -217,7 +256,20 @@ impl NavModel {
             });
         }
         let device = state.text.device();
+        let par = self.par();
+        par.serial(|| self.step_on(par, state, pano, map, &device))
+    }
+
+    fn step_on(
+        &self,
+        par: Par,
+        state: &mut EpisodeState,
+        pano: &PanoBatch,
+        map: &MapBatch,
+        device: &Device,
+    ) -> Result<StepOutput, CosmoError> {
         let (b, v, g, d) = (state.batch, pano.tokens, map.tokens, self.d());
+        let device = device.clone();
 
         // Current panorama: view embedding and node encoder.
         let feats = float_tensor(&pano.feats, [b, v, pano.feat_dim], &device);
@@ -225,38 +277,45 @@ impl NavModel {
         let nav = int_tensor(pano.nav_types.clone(), [b, v], &device);
         let pano_mask = bool_tensor(&pano.mask, [b, v], &device);
         let views = self.view_embedding.forward(feats, loc, nav);
-        let (encoded, pooled) = {
-            let _s = crate::cost::scope("node_encoder");
-            self.node_encoder.forward(views.clone(), &pano_mask)
-        };
-
-        // Cache this step's observations and current-node vectors.
-        let obs = if self.ghost_encode {
-            views
-        } else {
-            encoded.clone()
-        };
         let current_ids: Vec<i64> = (0..b)
             .map(|r| map.node_ids[r * g + map.current_token(r)])
             .collect();
-        for r in 0..b {
-            for t in 0..v {
-                if pano.mask[r * v + t] {
-                    state
-                        .obs_index
-                        .insert((r, current_ids[r], t), state.obs_rows + r * v + t);
+        // This step's observations are cached before the ghosts read them.
+        let cache_obs = |state: &mut EpisodeState, obs: Tensor<3>| {
+            for r in 0..b {
+                for t in 0..v {
+                    if pano.mask[r * v + t] {
+                        state
+                            .obs_index
+                            .insert((r, current_ids[r], t), state.obs_rows + r * v + t);
+                    }
                 }
             }
-            state
-                .node_index
-                .insert((r, current_ids[r]), state.node_rows + r);
+            state.obs_blocks.push(obs.reshape([b * v, d]));
+            state.obs_rows += b * v;
+        };
+        let encode_current = || {
+            let _s = crate::cost::scope("node_encoder");
+            self.node_encoder.forward(views.clone(), &pano_mask)
+        };
+        let ((encoded, pooled), ghosts) = if self.ghost_encode {
+            // COSMO observes view embeddings: the ghosts need not wait for
+            // the current node's encoding.
+            cache_obs(state, views.clone());
+            let state: &EpisodeState = state;
+            par.join(encode_current, || self.ghost_vectors(state, map, &device))
+        } else {
+            let (encoded, pooled) = encode_current();
+            cache_obs(state, encoded.clone());
+            let ghosts = self.ghost_vectors(state, map, &device);
+            ((encoded, pooled), ghosts)
+        };
+        let ghosts = ghosts?;
+        for (r, id) in current_ids.iter().enumerate() {
+            state.node_index.insert((r, *id), state.node_rows + r);
         }
-        state.obs_blocks.push(obs.reshape([b * v, d]));
-        state.obs_rows += b * v;
         state.node_blocks.push(pooled);
         state.node_rows += b;
-
-        let ghosts = self.ghost_vectors(state, map, &device)?;
 
         // Map token matrix: zeros for stop / pad, cached vectors, ghost vectors.
         let n_ghost = ghosts.as_ref().map_or(0, |t| t.dims()[0]);
@@ -299,7 +358,9 @@ impl NavModel {
         let map_mask_v: Vec<bool> = map.kinds.iter().map(|k| *k != NodeKind::Pad).collect();
         let map_mask = bool_tensor(&map_mask_v, [b, g], &device);
         let text_mask_add = additive_mask(&state.text_mask);
-        let global_x = {
+        let local_mask_add = text_mask_add.clone();
+        let state: &EpisodeState = state;
+        let global = || {
             let _s = crate::cost::scope("global");
             let pos = float_tensor(&map.pos, [b, g, 7], &device);
             let steps = int_tensor(map.step_ids.clone(), [b, g], &device);
@@ -312,13 +373,13 @@ impl NavModel {
                 text: state.text.clone(),
                 mask: &state.text_mask,
                 mask_add: text_mask_add.clone(),
-                cs3: &state.cs3_global,
+                stages: &state.global_text,
             };
             self.global.forward(x, &map_mask, Some(bias), &ctx)
         };
 
         // Local branch over [stop] + current-node tokens.
-        let local_x = {
+        let local = || {
             let _s = crate::cost::scope("local");
             let pos = float_tensor(&pano.local_pos, [b, v + 1, 14], &device);
             let tokens = Tensor::cat(vec![Tensor::<3>::zeros([b, 1, d], &device), encoded], 1);
@@ -333,11 +394,12 @@ impl NavModel {
             let ctx = TextContext {
                 text: state.text.clone(),
                 mask: &state.text_mask,
-                mask_add: text_mask_add,
-                cs3: &state.cs3_local,
+                mask_add: local_mask_add,
+                stages: &state.local_text,
             };
             self.local.forward(x, &local_mask, None, &ctx)
         };
+        let (global_x, local_x) = par.join(global, local);
 
         let _s = crate::cost::scope("heads");
         Ok(self.heads(global_x, local_x, pano, map, &device))

@@ -155,8 +155,9 @@ pub struct ModelInfo {
     pub parameters_by_module: BTreeMap<String, usize>,
     pub macs: u64,
     pub macs_by_module: BTreeMap<String, u64>,
-    /// Of `macs`, the once-per-episode CS3 text parts.
-    pub macs_cs3_text: u64,
+    /// Of `macs`, the branches' once-per-episode text parts (CS3, and the
+    /// cross-attention keys and values).
+    pub macs_text_parts: u64,
 }
 
 pub fn parameters_by_module(m: &NavModel) -> BTreeMap<String, usize> {
@@ -211,10 +212,10 @@ pub fn model_info(cfg: &NavModelConfig, device: &Device) -> ModelInfo {
             .num_params()
     };
     let report = probe_macs(&model, cfg, device);
-    let macs_cs3_text = report
+    let macs_text_parts = report
         .by_module
         .iter()
-        .filter(|(k, _)| k.contains("cs3_text"))
+        .filter(|(k, _)| k.ends_with("_text"))
         .map(|(_, v)| v)
         .sum();
     ModelInfo {
@@ -223,7 +224,7 @@ pub fn model_info(cfg: &NavModelConfig, device: &Device) -> ModelInfo {
         parameters_by_module: by_module,
         macs: report.total(),
         macs_by_module: report.by_module,
-        macs_cs3_text,
+        macs_text_parts,
     }
 }
 

@@ -53,6 +53,16 @@ pub fn additive_mask(mask: &Tensor<2, Bool>) -> Tensor<4> {
         .reshape([b, 1, 1, s])
 }
 
+/// Keys and values projected and split into heads: what attention to a fixed
+/// sequence (the instruction, for a whole episode) can compute once.
+#[derive(Clone, Debug)]
+pub struct KeyValues {
+    /// Keys transposed for the logits matmul [B,H,hd,Sk].
+    pub keys_t: Tensor<4>,
+    /// [B,H,Sk,hd].
+    pub values: Tensor<4>,
+}
+
 impl MultiHeadAttention {
     /// q_in [B,Sq,D] attends to kv [B,Sk,D]; mask_add [B,1,1,Sk] (see
     /// [`additive_mask`]); bias [B,Sq,Sk] added to every head's logits.
@@ -63,23 +73,45 @@ impl MultiHeadAttention {
         mask_add: Tensor<4>,
         bias: Option<Tensor<3>>,
     ) -> Tensor<3> {
+        let kv = self.key_values(kv);
+        self.attend(q_in, &kv, mask_add, bias)
+    }
+
+    /// The key and value projections of kv [B,Sk,D].
+    pub fn key_values(&self, kv: Tensor<3>) -> KeyValues {
+        let [b, sk, d] = kv.dims();
+        let (h, hd) = (self.heads, d / self.heads);
+        let split = |t: Tensor<3>| t.reshape([b, sk, h, hd]).swap_dims(1, 2);
+        KeyValues {
+            keys_t: split(ops::linear(&self.key, kv.clone())).swap_dims(2, 3),
+            values: split(ops::linear(&self.value, kv)),
+        }
+    }
+
+    /// [`Self::forward`] on projected keys and values.
+    pub fn attend(
+        &self,
+        q_in: Tensor<3>,
+        kv: &KeyValues,
+        mask_add: Tensor<4>,
+        bias: Option<Tensor<3>>,
+    ) -> Tensor<3> {
         let [b, sq, d] = q_in.dims();
-        let sk = kv.dims()[1];
-        let h = self.heads;
-        let hd = d / h;
-        let split = |t: Tensor<3>, s: usize| t.reshape([b, s, h, hd]).swap_dims(1, 2);
-        let q = split(ops::linear(&self.query, q_in), sq);
-        let k = split(ops::linear(&self.key, kv.clone()), sk);
-        let v = split(ops::linear(&self.value, kv), sk);
+        let (h, hd) = (self.heads, d / self.heads);
+        let q = ops::linear(&self.query, q_in)
+            .reshape([b, sq, h, hd])
+            .swap_dims(1, 2);
         // The bias joins the [B,1,1,Sk] mask as one [B,1,Sq,Sk] additive
         // term (H times smaller than the logits).
         let add = match bias {
             Some(bias) => mask_add + bias.unsqueeze_dim::<4>(1),
             None => mask_add,
         };
-        let logits = ops::matmul(q, k.swap_dims(2, 3));
+        let logits = ops::matmul(q, kv.keys_t.clone());
         let p = ops::masked_softmax(logits, 1.0 / (hd as f64).sqrt(), add);
-        let ctx = ops::matmul(p, v).swap_dims(1, 2).reshape([b, sq, d]);
+        let ctx = ops::matmul(p, kv.values.clone())
+            .swap_dims(1, 2)
+            .reshape([b, sq, d]);
         ops::linear(&self.out, ctx)
     }
 }
@@ -202,8 +234,13 @@ impl CrossAttentionLayerConfig {
 }
 
 impl CrossAttentionLayer {
-    pub fn forward(&self, x: Tensor<3>, text: Tensor<3>, text_mask_add: Tensor<4>) -> Tensor<3> {
-        let a = self.attn.forward(x.clone(), text, text_mask_add, None);
+    /// The text's keys and values (once per episode).
+    pub fn encode_text(&self, text: Tensor<3>) -> KeyValues {
+        self.attn.key_values(text)
+    }
+
+    pub fn forward(&self, x: Tensor<3>, text: &KeyValues, text_mask_add: Tensor<4>) -> Tensor<3> {
+        let a = self.attn.attend(x.clone(), text, text_mask_add, None);
         ops::layer_norm(&self.norm, x + self.dropout.forward(a))
     }
 }
@@ -248,7 +285,7 @@ impl CrossModalLayer {
         x: Tensor<3>,
         mask_add: Tensor<4>,
         bias: Option<Tensor<3>>,
-        text: Tensor<3>,
+        text: &KeyValues,
         text_mask_add: Tensor<4>,
     ) -> Tensor<3> {
         let x = self.cross.forward(x, text, text_mask_add);

@@ -253,11 +253,18 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, CosmoError> {
                     .name(name.into())
                     .stack_size(64 << 20)
             };
+            // Each run has a core: its inference stays on its own thread.
             let c = thread("cosmo")
-                .spawn_scoped(s, || train_one("cosmo", &cosmo_cfg))
+                .spawn_scoped(s, || {
+                    crate::par::keep_to_this_thread();
+                    train_one("cosmo", &cosmo_cfg)
+                })
                 .expect("spawn a training thread");
             let d = thread("duet")
-                .spawn_scoped(s, || train_one("duet", &duet_cfg))
+                .spawn_scoped(s, || {
+                    crate::par::keep_to_this_thread();
+                    train_one("duet", &duet_cfg)
+                })
                 .expect("spawn a training thread");
             (c.join(), d.join())
         })
