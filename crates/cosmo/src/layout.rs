@@ -75,10 +75,18 @@ pub fn concat(
 }
 
 /// x [B,L,E] gathered at idx [B,T] along dim 1 -> [B,T,E].
+///
+/// As a row select on [B*L, E] (whole rows copied) rather than `gather`,
+/// which reads one index per element: the layouts of a navigation step's
+/// scans took 0.6 ms at batch 1 that way.
 pub fn gather_steps(x: Tensor<3>, idx: Tensor<2, Int>) -> Tensor<3> {
     let [b, t] = idx.dims();
-    let e = x.dims()[2];
-    x.gather(1, idx.reshape([b, t, 1]).expand([b, t, e]))
+    let [_, l, e] = x.dims();
+    let row0 = Tensor::<1, Int>::arange(0..b as i64, &idx.device())
+        .mul_scalar(l as i64)
+        .reshape([b, 1]);
+    let rows = (idx + row0).reshape([b * t]);
+    x.reshape([b * l, e]).select(0, rows).reshape([b, t, e])
 }
 
 /// Zeroes the rows of x [B,T,E] where mask [B,T] is false.

@@ -85,12 +85,14 @@ impl Par {
             let ra = a();
             return (ra, b());
         }
-        std::thread::scope(|s| {
-            let hb = s.spawn(|| pool(&POOL_B, "cosmo-par-b").install(b));
-            let ra = pool(&POOL_A, "cosmo-par-a").install(a);
-            let rb = hb.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
-            (ra, rb)
-        })
+        // `b` goes to pool B's thread; `a` runs on pool A's (inline when the
+        // caller is already there); the scope waits for both.
+        let mut rb = None;
+        let ra = pool(&POOL_B, "cosmo-par-b").in_place_scope(|s| {
+            s.spawn(|_| rb = Some(b()));
+            pool(&POOL_A, "cosmo-par-a").install(a)
+        });
+        (ra, rb.expect("the scope waits for its job"))
     }
 
     /// Runs `f` on one thread (the serial parts between joins are faster
