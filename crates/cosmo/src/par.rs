@@ -4,10 +4,11 @@
 //! matmuls above ~7 M multiply-adds) loses to one thread at the shapes of a
 //! navigation step: the split and wake-ups cost more than the second core
 //! gives. Running two independent sub-graphs (the global and local branches,
-//! the current node and the ghost nodes, the two branches' CS3 text parts)
-//! each on its own single-thread pool uses both cores with no splitting.
-//! Every op still runs on one thread in the same order, so results are
-//! bit-identical to running the halves one after the other.
+//! the current node and the ghost nodes, the two branches' text parts, two
+//! halves of a text batch) each on its own single-thread pool uses both
+//! cores with no splitting. The sub-graphs of a step run op for op as they
+//! would in order, so their results are bit-identical to that; a text batch
+//! split in halves multiplies fewer rows at a time, equal to rounding.
 
 use std::cell::Cell;
 use std::sync::OnceLock;
