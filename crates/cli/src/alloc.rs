@@ -5,8 +5,10 @@
 //! a second, so the next step faults fresh pages in and the kernel zeroes them:
 //! `perf record` on a fine-tuning run showed 14.5% of all samples in
 //! `clear_page_erms`. Keeping freed memory (purge delay -1) and committing
-//! arenas eagerly cut a 32-episode-batch training run from 44 s to 35 s
-//! (system time 11 s to 4 s) on the 2-core machine.
+//! arenas eagerly (measured through the environment variables) cut a
+//! 32-episode-batch training run from 44 s to 35 s (system time 11 s to 4 s)
+//! on the 2-core machine; set from here, they took the paper-sized training
+//! step from 1.67 to 1.29 s.
 
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
