@@ -7,8 +7,8 @@
 //! `clear_page_erms`. Keeping freed memory (purge delay -1) and committing
 //! arenas eagerly (measured through the environment variables) cut a
 //! 32-episode-batch training run from 44 s to 35 s (system time 11 s to 4 s)
-//! on the 2-core machine; set from here, they took the paper-sized training
-//! step from 1.67 to 1.29 s.
+//! on the 2-core machine; set from here (see [`tune`]), they took a
+//! batch-1 navigation step from 8.8 to 7.2 ms.
 
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
