@@ -175,14 +175,7 @@ impl Episode {
                         format!("MoveTo({target}): expected a map node other than the current one ({cur}) below {}", self.map.len()),
                     ));
                 }
-                let path = self.map.path(cur, target);
-                for w in path.windows(2) {
-                    let (a, b) = (self.map.node(w[0]).viewpoint, self.map.node(w[1]).viewpoint);
-                    // Facing along the edge just travelled, level.
-                    self.heading = direction(&self.graph, a, b).0;
-                    self.elevation = 0.0;
-                    self.trajectory.push((b, self.heading, 0.0));
-                }
+                self.walk_map_path(cur, target);
                 self.actions += 1;
                 let vp = self.map.node(target).viewpoint;
                 self.map.visit(vp, self.actions + 1);
@@ -209,16 +202,22 @@ impl Episode {
                 format!("end_at({node}): expected a finished episode and one of its visited map nodes (current {cur})"),
             ));
         }
-        let path = self.map.path(cur, node);
+        self.walk_map_path(cur, node);
+        let vp = self.map.node(node).viewpoint;
+        self.map.visit(vp, self.actions + 1);
+        Ok(())
+    }
+
+    /// Walks the map's shortest path from node `from` to node `to`, recording
+    /// every viewpoint passed, facing along the edge just travelled, level.
+    fn walk_map_path(&mut self, from: usize, to: usize) {
+        let path = self.map.path(from, to);
         for w in path.windows(2) {
             let (a, b) = (self.map.node(w[0]).viewpoint, self.map.node(w[1]).viewpoint);
             self.heading = direction(&self.graph, a, b).0;
             self.elevation = 0.0;
             self.trajectory.push((b, self.heading, 0.0));
         }
-        let vp = self.map.node(node).viewpoint;
-        self.map.visit(vp, self.actions + 1);
-        Ok(())
     }
 
     /// The trajectory in prediction form (official format when written).
