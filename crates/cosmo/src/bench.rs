@@ -313,9 +313,10 @@ pub fn text_encode_ms(model: &NavModel, b: usize, reps: usize, device: &Device) 
 
 pub fn nav_step_ms(model: &NavModel, b: usize, reps: usize, device: &Device) -> f64 {
     let inp = nav_inputs(&bench_config(), b);
+    let fresh = nav_state(model, &inp, device);
     median_ms(
         reps,
-        || nav_state(model, &inp, device),
+        || fresh.clone(),
         |mut st| sync(model.step(&mut st, &inp.pano, &inp.map).unwrap().fused),
     )
 }

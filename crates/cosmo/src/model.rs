@@ -93,7 +93,9 @@ impl NavModelConfig {
 /// What the model carries across the steps of a batch of episodes: the text
 /// encoding, the branches' text parts, and the node / observation caches.
 /// Under autodiff the cached tensors keep their graph, so a teacher-forced
-/// episode is one graph and one backward.
+/// episode is one graph and one backward. A clone shares the tensors (they
+/// are reference-counted) and copies the indices.
+#[derive(Clone)]
 pub struct EpisodeState {
     pub batch: usize,
     pub text: Tensor<3>,

@@ -13,7 +13,7 @@ pub fn linear<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
     let [d_in, d_out] = layer.weight.dims();
     let rows = x.shape().num_elements() / d_in.max(1);
     crate::cost::add((rows * d_in * d_out) as u64);
-    layer.forward(x)
+    crate::fused::linear(layer, x)
 }
 
 /// Batched matmul [.., m, k] x [.., k, n] that counts m*k*n per batch.

@@ -9,18 +9,35 @@
 //! cores with no splitting. The sub-graphs of a step run op for op as they
 //! would in order, so their results are bit-identical to that; a text batch
 //! split in halves multiplies fewer rows at a time, equal to rounding.
+//!
+//! The halves are rarely equal (the ghost nodes take half as long as the
+//! current node), so the thread that finishes first does not sleep: it
+//! spins, taking column blocks of the other half's big projections
+//! ([`share_blocks`], offered by `fused::linear`). Every output column is
+//! computed by the same gemm call shape either way, so this too leaves the
+//! results bit-identical. Spinning also spares the join a wake-up.
+//! `cosmo bench`'s batch-1 step, in-process A/B with sharing on and off
+//! (medians of 400 alternating steps, three runs): 4.91 vs 5.34, 4.97 vs
+//! 5.49, 4.85 vs 5.30 ms; batch 8: 33.8 vs 35.5 ms.
 
 use std::cell::Cell;
-use std::sync::OnceLock;
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use burn::prelude::Tensor;
 use rayon::{ThreadPool, ThreadPoolBuilder};
 
 fn pool(cell: &'static OnceLock<ThreadPool>, name: &'static str) -> &'static ThreadPool {
     cell.get_or_init(|| {
+        let side = if std::ptr::eq(cell, &POOL_A) {
+            Side::A
+        } else {
+            Side::B
+        };
         ThreadPoolBuilder::new()
             .num_threads(1)
             .thread_name(move |_| name.to_string())
+            .start_handler(move |_| ON_POOL.with(|p| p.set(Some(side))))
             // The model's ops recurse deeply through burn's dispatch.
             .stack_size(16 << 20)
             .build()
@@ -31,8 +48,32 @@ fn pool(cell: &'static OnceLock<ThreadPool>, name: &'static str) -> &'static Thr
 static POOL_A: OnceLock<ThreadPool> = OnceLock::new();
 static POOL_B: OnceLock<ThreadPool> = OnceLock::new();
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Side {
+    A,
+    B,
+}
+
+fn other(side: Side) -> Side {
+    match side {
+        Side::A => Side::B,
+        Side::B => Side::A,
+    }
+}
+
+fn other_pool(side: Side) -> &'static ThreadPool {
+    match side {
+        Side::A => pool(&POOL_B, "cosmo-par-b"),
+        Side::B => pool(&POOL_A, "cosmo-par-a"),
+    }
+}
+
 thread_local! {
     static KEPT: Cell<bool> = const { Cell::new(false) };
+    /// Which of the two pools this thread is (None off them).
+    static ON_POOL: Cell<Option<Side>> = const { Cell::new(None) };
+    /// Inside one half of a [`Par::join`].
+    static IN_HALF: Cell<bool> = const { Cell::new(false) };
 }
 
 /// Keeps this thread's steps on this thread (for callers that already run
@@ -82,16 +123,29 @@ impl Par {
         a: impl FnOnce() -> RA + Send,
         b: impl FnOnce() -> RB + Send,
     ) -> (RA, RB) {
-        if !self.side_by_side {
+        // A join inside a half runs in order: the other thread may be
+        // spinning in `help_while`, deaf to new jobs on its pool.
+        if !self.side_by_side || IN_HALF.with(Cell::get) {
             let ra = a();
             return (ra, b());
         }
         // `b` goes to pool B's thread; `a` runs on pool A's (inline when the
         // caller is already there); the scope waits for both.
+        // Whichever half finishes first helps with the other's shared
+        // blocks while that one runs. Not before it starts: it may be queued
+        // behind another caller's join on this very thread.
+        let (a_state, b_state) = (AtomicU8::new(QUEUED), AtomicU8::new(QUEUED));
         let mut rb = None;
         let ra = pool(&POOL_B, "cosmo-par-b").in_place_scope(|s| {
-            s.spawn(|_| rb = Some(b()));
-            pool(&POOL_A, "cosmo-par-a").install(a)
+            s.spawn(|_| {
+                rb = Some(half(&b_state, b));
+                help_while(Side::B, &a_state);
+            });
+            pool(&POOL_A, "cosmo-par-a").install(|| {
+                let ra = half(&a_state, a);
+                help_while(Side::A, &b_state);
+                ra
+            })
         });
         (ra, rb.expect("the scope waits for its job"))
     }
@@ -99,10 +153,174 @@ impl Par {
     /// Runs `f` on one thread (the serial parts between joins are faster
     /// unsplit at these shapes), or as is.
     pub fn serial<R: Send>(self, f: impl FnOnce() -> R + Send) -> R {
-        if self.side_by_side {
+        if self.side_by_side && !IN_HALF.with(Cell::get) {
             pool(&POOL_A, "cosmo-par-a").install(f)
         } else {
             f()
+        }
+    }
+}
+
+/// Blocks of work shared with the other pool: both threads take the next
+/// block until none is left.
+struct Shared {
+    /// `f`, with its borrows' lifetime erased (see [`share_blocks`]).
+    f: *const (dyn Fn(usize) + Sync),
+    count: usize,
+    next: AtomicUsize,
+    /// Helpers inside `f`; `closed` bars new ones.
+    active: AtomicUsize,
+    closed: AtomicBool,
+    panicked: AtomicBool,
+}
+
+// SAFETY: `f` is Sync, and is only called while the owner waits for it.
+unsafe impl Send for Shared {}
+unsafe impl Sync for Shared {}
+
+impl Shared {
+    /// Enters as a helper (unless the owner has closed the work), drains,
+    /// leaves.
+    fn help(&self) {
+        self.active.fetch_add(1, Ordering::SeqCst);
+        if !self.closed.load(Ordering::SeqCst)
+            && std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.drain())).is_err()
+        {
+            self.panicked.store(true, Ordering::SeqCst);
+        }
+        self.active.fetch_sub(1, Ordering::SeqCst);
+    }
+
+    /// Runs blocks until none is left.
+    fn drain(&self) {
+        loop {
+            let i = self.next.fetch_add(1, Ordering::Relaxed);
+            if i >= self.count {
+                return;
+            }
+            // SAFETY: see `share_blocks`: `f` is alive while a block runs.
+            unsafe { (*self.f)(i) };
+        }
+    }
+}
+
+/// A join half's state.
+const QUEUED: u8 = 0;
+const RUNNING: u8 = 1;
+const FINISHED: u8 = 2;
+
+/// Runs one half of a join with `IN_HALF` set and `state` RUNNING, then
+/// sets FINISHED, also when `f` panics.
+fn half<R>(state: &AtomicU8, f: impl FnOnce() -> R) -> R {
+    struct Finish<'a>(&'a AtomicU8);
+    impl Drop for Finish<'_> {
+        fn drop(&mut self) {
+            IN_HALF.with(|h| h.set(false));
+            self.0.store(FINISHED, Ordering::SeqCst);
+        }
+    }
+    IN_HALF.with(|h| h.set(true));
+    state.store(RUNNING, Ordering::SeqCst);
+    let _finish = Finish(state);
+    f()
+}
+
+/// Work offered to each side (indexed by `Side as usize`), published by
+/// the other side's [`share_blocks`] for a thread in [`help_while`].
+static OFFERED: [Mutex<Option<Arc<Shared>>>; 2] = [Mutex::new(None), Mutex::new(None)];
+static HAS_OFFER: [AtomicBool; 2] = [AtomicBool::new(false), AtomicBool::new(false)];
+
+/// Helps with blocks offered to `side` while the other half `other` runs
+/// (spinning: that half is short, and a sleeping thread wakes too late to
+/// help with one linear). A half that runs never waits on this thread:
+/// joins and `serial` inside a half run in place.
+fn help_while(side: Side, other: &AtomicU8) {
+    while other.load(Ordering::SeqCst) == RUNNING {
+        if HAS_OFFER[side as usize].load(Ordering::Acquire) {
+            let offer = OFFERED[side as usize]
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .clone();
+            if let Some(shared) = offer {
+                shared.help();
+            }
+        }
+        std::hint::spin_loop();
+    }
+}
+
+/// Runs `f(0)`, ..., `f(count - 1)`, each once, in any order: here, and on
+/// the other pool's thread too when it is free to help (it joins whenever
+/// it wakes or finishes what it was doing). Off the pools (side by side is
+/// off) all run here in order.
+///
+/// For the big projections of a step: while one pool's half of the step
+/// runs, the other often waits (the ghost nodes take half as long as the
+/// current node), and the column blocks of a linear split over two cores
+/// read half of the weights on each. The helper may start late (a sleeping
+/// thread's wake-up), so the work goes in small blocks, not halves.
+pub fn share_blocks(count: usize, f: impl Fn(usize) + Sync) {
+    let Some(side) = ON_POOL.with(Cell::get) else {
+        (0..count).for_each(f);
+        return;
+    };
+    let f: &(dyn Fn(usize) + Sync) = &f;
+    // SAFETY: the helper calls `f` only between entering (`active` + 1
+    // while not `closed`) and leaving; this function closes the entry and
+    // waits for `active` to reach 0 before `f` goes out of scope. SeqCst on
+    // both sides: either the helper sees `closed`, or this thread sees it
+    // inside.
+    let f: *const (dyn Fn(usize) + Sync + 'static) = unsafe { std::mem::transmute(f) };
+    let shared = Arc::new(Shared {
+        f,
+        count,
+        next: AtomicUsize::new(0),
+        active: AtomicUsize::new(0),
+        closed: AtomicBool::new(false),
+        panicked: AtomicBool::new(false),
+    });
+    // Two ways to reach the other thread: the slot, polled by a thread
+    // that finished its half of a join, and a job on its pool, run when
+    // it is idle in rayon (woken, or when its current job ends).
+    let theirs = other(side) as usize;
+    *OFFERED[theirs].lock().unwrap_or_else(|p| p.into_inner()) = Some(Arc::clone(&shared));
+    HAS_OFFER[theirs].store(true, Ordering::Release);
+    let helper = Arc::clone(&shared);
+    other_pool(side).spawn(move || helper.help());
+    // Closed and waited for even if a block panics here: the helper must
+    // be out of `f` before `f` goes out of scope.
+    let close = Close {
+        shared: &shared,
+        theirs,
+    };
+    shared.drain();
+    drop(close);
+    if shared.panicked.load(Ordering::SeqCst) {
+        panic!("a block shared with the other pool panicked");
+    }
+}
+
+/// Withdraws an offer: no new helper enters, and the ones inside finish.
+struct Close<'a> {
+    shared: &'a Shared,
+    theirs: usize,
+}
+
+impl Drop for Close<'_> {
+    fn drop(&mut self) {
+        self.shared.closed.store(true, Ordering::SeqCst);
+        HAS_OFFER[self.theirs].store(false, Ordering::Release);
+        *OFFERED[self.theirs]
+            .lock()
+            .unwrap_or_else(|p| p.into_inner()) = None;
+        let mut spins = 0u32;
+        while self.shared.active.load(Ordering::SeqCst) != 0 {
+            spins += 1;
+            if spins < 1 << 12 {
+                std::hint::spin_loop();
+            } else {
+                std::thread::yield_now();
+            }
         }
     }
 }
@@ -111,6 +329,128 @@ impl Par {
 mod tests {
     use super::*;
     use burn::prelude::*;
+
+    /// Every block of a shared run, each exactly once: off the pools, on a
+    /// pool with the other thread free, and with it busy.
+    #[test]
+    fn shared_blocks_run_each_block_once() {
+        let count = 200;
+        let check = |runs: &[AtomicUsize]| {
+            assert!(
+                runs.iter().all(|r| r.load(Ordering::SeqCst) == 1),
+                "each block once"
+            );
+        };
+        let fresh = || (0..count).map(|_| AtomicUsize::new(0)).collect::<Vec<_>>();
+        let runs = fresh();
+        share_blocks(count, |i| {
+            runs[i].fetch_add(1, Ordering::SeqCst);
+        });
+        check(&runs);
+
+        let two = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        two.install(|| {
+            let par = Par::for_weights(Tensor::<1>::zeros([2], &Device::flex()));
+            assert!(par.side_by_side());
+            let (free, busy) = (fresh(), fresh());
+            let work = |runs: &[AtomicUsize]| {
+                share_blocks(count, |i| {
+                    std::thread::sleep(std::time::Duration::from_micros(20));
+                    runs[i].fetch_add(1, Ordering::SeqCst);
+                })
+            };
+            // Pool B idles (spins in `help_while`) while A shares.
+            par.join(|| work(&free), || ());
+            // B shares while A is busy, then A helps.
+            par.join(
+                || std::thread::sleep(std::time::Duration::from_millis(2)),
+                || work(&busy),
+            );
+            check(&free);
+            check(&busy);
+        });
+    }
+
+    /// Several callers joining at once (parallel tests, two models in two
+    /// threads) interleave their halves on the two pools; none may wait
+    /// for a half queued behind its own thread's spinning.
+    #[test]
+    fn concurrent_callers_all_finish() {
+        const ROUNDS: usize = 2000;
+        let (tx, rx) = std::sync::mpsc::channel();
+        for caller in 0..3 {
+            let tx = tx.clone();
+            std::thread::spawn(move || {
+                let two = rayon::ThreadPoolBuilder::new()
+                    .num_threads(2)
+                    .build()
+                    .unwrap();
+                let sum = two.install(|| {
+                    let par = Par::for_weights(Tensor::<1>::zeros([2], &Device::flex()));
+                    let work = |n: usize| {
+                        let total = AtomicUsize::new(0);
+                        share_blocks(n, |i| {
+                            total.fetch_add(i, Ordering::SeqCst);
+                        });
+                        total.into_inner()
+                    };
+                    (0..ROUNDS)
+                        .map(|r| {
+                            // A step joins from inside `serial` (on pool A),
+                            // a text batch from the caller's thread.
+                            let join = || par.join(|| work(10 + r % 7), || work(3 + caller));
+                            let (a, b) = if (r + caller) % 2 == 0 {
+                                par.serial(join)
+                            } else {
+                                join()
+                            };
+                            a + b
+                        })
+                        .sum::<usize>()
+                });
+                tx.send((caller, sum)).unwrap();
+            });
+        }
+        let tri = |n: usize| n * (n - 1) / 2;
+        for _ in 0..3 {
+            let (caller, sum) = rx
+                .recv_timeout(std::time::Duration::from_secs(60))
+                .expect("every caller finishes (no deadlock)");
+            let want: usize = (0..ROUNDS).map(|r| tri(10 + r % 7) + tri(3 + caller)).sum();
+            assert_eq!(sum, want, "caller {caller}: each block ran once");
+        }
+    }
+
+    /// A panic in a block reaches the caller (and nothing hangs), from
+    /// whichever thread ran the block.
+    #[test]
+    fn a_panicking_block_panics_the_caller() {
+        let two = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        two.install(|| {
+            let par = Par::for_weights(Tensor::<1>::zeros([2], &Device::flex()));
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                par.join(
+                    || {
+                        share_blocks(64, |i| {
+                            std::thread::sleep(std::time::Duration::from_micros(50));
+                            assert!(i != 40, "block 40 fails");
+                        })
+                    },
+                    || (),
+                )
+            }));
+            assert!(r.is_err());
+            // The pools still work afterwards.
+            let (a, b) = par.join(|| 1, || 2);
+            assert_eq!((a, b), (1, 2));
+        });
+    }
 
     #[test]
     fn only_inference_weights_go_side_by_side() {

@@ -1,7 +1,8 @@
-//! The fused LayerNorm, GELU, SiLU, softplus and masked softmax of `cosmo::fused` against
-//! burn's composed ops (values and every gradient, 1e-5 relative + 1e-6
-//! absolute per element, f32), and the LayerNorm backward against central
-//! finite differences of the fused forward.
+//! The fused LayerNorm, GELU, SiLU, softplus and masked softmax of
+//! `cosmo::fused` against burn's composed ops (values and every gradient,
+//! 1e-5 relative + 1e-6 absolute per element, f32), the LayerNorm backward
+//! against central finite differences of the fused forward, and the
+//! inference linear against burn's `Linear`.
 
 use burn::module::Param;
 use burn::nn::{LayerNorm, LayerNormConfig};
@@ -457,4 +458,29 @@ fn masked_softmax_has_no_subnormals() {
     assert!(row[s / 2..].iter().all(|&v| v == 0.0), "{row:?}");
     let row = &dx[h * q * s..][..s];
     assert!(row[s / 2..].iter().all(|&v| v == 0.0), "{row:?}");
+}
+
+#[test]
+fn linear_matches_burns_linear() {
+    let dev = Device::flex();
+    let mut r = Rng(11);
+    // Widths on and off the 16-column split, rows on both sides of the
+    // 48-row switch to burn's own product, and a layer without bias.
+    for (rows, k, n, bias) in [
+        (5, 7, 3, true),
+        (37, 312, 312, true),
+        (37, 64, 1200, true),
+        (60, 40, 50, true),
+        (6, 20, 64, false),
+    ] {
+        let layer = burn::nn::LinearConfig::new(k, n).with_bias(bias).init(&dev);
+        let x = tensor(r.normals(2 * rows * k, 0.0, 1.0), [2, rows, k], &dev);
+        // A transposed view as well: the fused path copies it dense first.
+        let xt = tensor(r.normals(2 * rows * k, 0.0, 1.0), [2, k, rows], &dev).swap_dims(1, 2);
+        for x in [x, xt] {
+            let got = host(fused::linear(&layer, x.clone()));
+            let want = host(layer.forward(x));
+            assert_close_tol(&format!("linear {rows}x{k}x{n}"), &got, &want, 1e-5);
+        }
+    }
 }

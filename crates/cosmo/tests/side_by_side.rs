@@ -3,6 +3,7 @@
 //! one thread.
 
 use burn::prelude::*;
+use cosmo::bench;
 use cosmo::branch::{Stage, StageText};
 use cosmo::config::{GhostMode, NavModelConfig};
 use cosmo::inputs::TextBatch;
@@ -79,6 +80,26 @@ fn steps_side_by_side_equal_steps_in_order() {
         assert!(!off && on, "one thread runs in order, two side by side");
         assert_eq!(serial, side, "bit for bit");
     }
+}
+
+/// The paper-sized step: big enough that its projections go to both
+/// threads in column blocks (`par::share_blocks`) besides the halves.
+#[test]
+fn paper_sized_step_side_by_side_equals_step_in_order() {
+    let cfg = bench::bench_config();
+    let device = Device::flex();
+    let model = cfg.init(&device);
+    let inp = bench::nav_inputs(&cfg, 1);
+    let step = |threads| {
+        pool(threads).install(|| {
+            let mut state = bench::nav_state(&model, &inp, &device);
+            let o = model.step(&mut state, &inp.pano, &inp.map).unwrap();
+            let mut out = text_parts(&state);
+            out.extend([vals(&o.fused), vals(&o.global), vals(&o.local)]);
+            out
+        })
+    };
+    assert_eq!(step(1), step(2), "bit for bit");
 }
 
 #[test]

@@ -1,13 +1,14 @@
 //! The fused element-wise ops as a burn backend extension: CPU kernels for
 //! Flex, and hand-written backward passes registered for `Autodiff<Flex>`.
 
-use super::kernels;
+use super::{kernels, linear};
 use burn::backend::autodiff::{
     checkpoint::{base::Checkpointer, strategy::CheckpointStrategy},
     grads::Gradients,
     ops::{Backward, Ops, OpsKind},
     Autodiff, NodeId,
 };
+use burn::backend::ops::ModuleOps;
 use burn::backend::{backend_extension, tensor::FloatTensor, Flex, TensorMetadata};
 use burn::tensor::{DType, Shape, TensorData};
 use burn_flex::FlexTensor;
@@ -40,6 +41,15 @@ pub trait FusedBackend: burn::backend::Backend {
         x: FloatTensor<Self>,
         mask: FloatTensor<Self>,
         scale: f64,
+    ) -> FloatTensor<Self>;
+
+    /// x [.., k] @ weight [k, n] + bias [n]. Flex runs [`super::linear`]'s
+    /// unpacked product where that pays; otherwise, and under autodiff, it
+    /// is burn's own `linear`.
+    fn fused_linear(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
     ) -> FloatTensor<Self>;
 }
 
@@ -179,6 +189,24 @@ impl FusedBackend for Flex {
         let n = last_dim(&x);
         let y = kernels::masked_softmax(slice(&x), n, mask.storage::<f32>(), &rows, scale as f32);
         flex(y, shape)
+    }
+
+    fn fused_linear(x: FlexTensor, weight: FlexTensor, bias: FlexTensor) -> FlexTensor {
+        let (x, w, b) = (dense(x), dense(weight), dense(bias));
+        let (k, ws) = (last_dim(&x), w.shape());
+        assert!(
+            ws.num_dims() == 2 && ws[0] == k,
+            "linear: weight must be [{k}, n]"
+        );
+        let n = ws[1];
+        let rows = x.shape().num_elements() / k.max(1);
+        if !linear::unpacked_pays(rows, n) {
+            return <Flex as ModuleOps<Flex>>::linear(x, w, Some(b));
+        }
+        let y = linear::linear_rows(slice(&x), rows, slice(&w), k, n, slice(&b));
+        let mut dims = x.shape().to_vec();
+        *dims.last_mut().expect("rank >= 1") = n;
+        flex(y, Shape::from(dims))
     }
 }
 
@@ -418,5 +446,14 @@ impl<B: FusedBackend + FusedGradKernels, C: CheckpointStrategy> FusedBackend for
                 scale,
             )),
         }
+    }
+    fn fused_linear(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        // Training keeps burn's linear: its backward, and at training's row
+        // counts the weight copy is spread over hundreds of rows.
+        <Self as ModuleOps<Self>>::linear(x, weight, Some(bias))
     }
 }

@@ -26,6 +26,7 @@
 
 mod backend;
 pub mod kernels;
+pub mod linear;
 
 pub use backend::{FusedBackend, FusedGradKernels};
 
@@ -66,6 +67,23 @@ pub fn layer_norm<const D: usize>(ln: &LayerNorm, x: Tensor<D>) -> Tensor<D> {
         gamma.into_dispatch(),
         beta.into_dispatch(),
         eps,
+    ))
+}
+
+/// `layer.forward(x)`: at inference, f32 with a bias, without gemm's weight
+/// copy (see [`linear`]); otherwise (and under autodiff) burn's own.
+pub fn linear<const D: usize>(layer: &burn::nn::Linear, x: Tensor<D>) -> Tensor<D> {
+    let Some(bias) = layer.bias.as_ref() else {
+        return layer.forward(x);
+    };
+    let (w, b) = (layer.weight.val(), bias.val());
+    if !f32s(&[x.dtype(), w.dtype(), b.dtype()]) || x.dims()[D - 1] != w.dims()[0] {
+        return layer.forward(x);
+    }
+    Tensor::from_dispatch(Dispatch::fused_linear(
+        x.into_dispatch(),
+        w.into_dispatch(),
+        b.into_dispatch(),
     ))
 }
 
