@@ -330,6 +330,19 @@ mod tests {
     use super::*;
     use burn::prelude::*;
 
+    /// `f` with side by side on (a caller's pool of two threads).
+    fn on_two_threads<R: Send>(f: impl FnOnce(Par) -> R + Send) -> R {
+        let two = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        two.install(|| {
+            let par = Par::for_weights(Tensor::<1>::zeros([2], &Device::flex()));
+            assert!(par.side_by_side());
+            f(par)
+        })
+    }
+
     /// Every block of a shared run, each exactly once: off the pools, on a
     /// pool with the other thread free, and with it busy.
     #[test]
@@ -348,13 +361,7 @@ mod tests {
         });
         check(&runs);
 
-        let two = rayon::ThreadPoolBuilder::new()
-            .num_threads(2)
-            .build()
-            .unwrap();
-        two.install(|| {
-            let par = Par::for_weights(Tensor::<1>::zeros([2], &Device::flex()));
-            assert!(par.side_by_side());
+        on_two_threads(|par| {
             let (free, busy) = (fresh(), fresh());
             let work = |runs: &[AtomicUsize]| {
                 share_blocks(count, |i| {
@@ -384,12 +391,7 @@ mod tests {
         for caller in 0..3 {
             let tx = tx.clone();
             std::thread::spawn(move || {
-                let two = rayon::ThreadPoolBuilder::new()
-                    .num_threads(2)
-                    .build()
-                    .unwrap();
-                let sum = two.install(|| {
-                    let par = Par::for_weights(Tensor::<1>::zeros([2], &Device::flex()));
+                let sum = on_two_threads(|par| {
                     let work = |n: usize| {
                         let total = AtomicUsize::new(0);
                         share_blocks(n, |i| {
@@ -428,12 +430,7 @@ mod tests {
     /// whichever thread ran the block.
     #[test]
     fn a_panicking_block_panics_the_caller() {
-        let two = rayon::ThreadPoolBuilder::new()
-            .num_threads(2)
-            .build()
-            .unwrap();
-        two.install(|| {
-            let par = Par::for_weights(Tensor::<1>::zeros([2], &Device::flex()));
+        on_two_threads(|par| {
             let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 par.join(
                     || {

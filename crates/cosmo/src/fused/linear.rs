@@ -56,7 +56,7 @@ pub fn linear_rows(x: &[f32], rows: usize, w: &[f32], k: usize, n: usize, b: &[f
     };
     let wide = n / LANES * LANES;
     let out = Out(y.as_mut_ptr());
-    // SAFETY (both calls): the column ranges are disjoint and in bounds.
+    // SAFETY (every call): the column ranges are disjoint and in bounds.
     let block =
         |c0: usize, c1: usize| unsafe { columns(x, rows, w, k, n, out, c0, c1, parallelism) };
     if rows * k * n >= SHARE_MACS && wide >= 2 * BLOCK {
@@ -67,8 +67,7 @@ pub fn linear_rows(x: &[f32], rows: usize, w: &[f32], k: usize, n: usize, b: &[f
             block(i * BLOCK, c1)
         });
     } else {
-        block(0, wide);
-        block(wide, n);
+        block(0, n);
     }
     y
 }
@@ -78,7 +77,7 @@ pub fn linear_rows(x: &[f32], rows: usize, w: &[f32], k: usize, n: usize, b: &[f
 const SHARE_MACS: usize = 1 << 21;
 const BLOCK: usize = 64;
 
-/// y's base pointer, shared by the two halves (they write disjoint columns).
+/// y's base pointer, shared by the column blocks (they write disjoint columns).
 #[derive(Clone, Copy)]
 struct Out(*mut f32);
 unsafe impl Send for Out {}
@@ -101,7 +100,7 @@ unsafe fn columns(
     c1: usize,
     parallelism: gemm::Parallelism,
 ) {
-    let split = (c0 + (c1 - c0) / LANES * LANES).max(c0);
+    let split = c0 + (c1 - c0) / LANES * LANES;
     for (a, b) in [(c0, split), (split, c1)] {
         if b == a {
             continue;
