@@ -1,5 +1,6 @@
-//! The fused element-wise ops as a burn backend extension: CPU kernels for
-//! Flex, and hand-written backward passes registered for `Autodiff<Flex>`.
+//! The fused ops as a burn backend extension: CPU kernels for Flex, and
+//! hand-written backward passes registered for `Autodiff<Flex>` (the
+//! inference linear has none: under autodiff it is burn's).
 
 use super::{kernels, linear};
 use burn::backend::autodiff::{
@@ -447,6 +448,7 @@ impl<B: FusedBackend + FusedGradKernels, C: CheckpointStrategy> FusedBackend for
             )),
         }
     }
+
     fn fused_linear(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,

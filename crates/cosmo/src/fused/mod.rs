@@ -1,7 +1,8 @@
 //! Fused element-wise ops: LayerNorm over the last dim, exact GELU, SiLU,
 //! softplus and softmax(x * scale + additive mask) over the last dim, each
 //! one pass forward and one pass backward instead of a chain of composed ops
-//! that each allocate a tensor.
+//! that each allocate a tensor. Beside them, the inference linear of
+//! [`linear`] (gemm without its weight copy, shared over two cores).
 //!
 //! f32 tensors run the CPU kernels of [`kernels`] ([`FusedBackend`], for Flex
 //! and Autodiff<Flex> with hand-written backward passes); other dtypes (the
