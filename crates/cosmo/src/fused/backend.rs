@@ -44,8 +44,8 @@ pub trait FusedBackend: burn::backend::Backend {
         scale: f64,
     ) -> FloatTensor<Self>;
 
-    /// x [.., k] @ weight [k, n] + bias [n]. Flex runs [`super::linear`]'s
-    /// unpacked product where that pays; otherwise, and under autodiff, it
+    /// x `[.., k]` @ weight `[k, n]` + bias `[n]`. Flex runs the unpacked
+    /// product of [`mod@super::linear`] where that pays; otherwise, and under autodiff, it
     /// is burn's own `linear`.
     fn fused_linear(
         x: FloatTensor<Self>,

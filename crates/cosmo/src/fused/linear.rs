@@ -37,7 +37,7 @@ pub fn unpacked_pays(rows: usize, n: usize) -> bool {
     n.is_multiple_of(LANES) || rows <= 48
 }
 
-/// `x` [rows, k] row-major, `w` [k, n] row-major, `b` [n]: x w + b, [rows, n].
+/// `x` `[rows, k]` row-major, `w` `[k, n]` row-major, `b` `[n]`: x w + b, `[rows, n]`.
 pub fn linear_rows(x: &[f32], rows: usize, w: &[f32], k: usize, n: usize, b: &[f32]) -> Vec<f32> {
     assert_eq!(x.len(), rows * k, "linear: x must be [rows, k]");
     assert_eq!(w.len(), k * n, "linear: weight must be [k, n]");
