@@ -27,44 +27,34 @@ use std::sync::{Arc, Mutex, OnceLock};
 use burn::prelude::Tensor;
 use rayon::{ThreadPool, ThreadPoolBuilder};
 
-fn pool(cell: &'static OnceLock<ThreadPool>, name: &'static str) -> &'static ThreadPool {
-    cell.get_or_init(|| {
-        let side = if std::ptr::eq(cell, &POOL_A) {
-            Side::A
-        } else {
-            Side::B
-        };
-        ThreadPoolBuilder::new()
-            .num_threads(1)
-            .thread_name(move |_| name.to_string())
-            .start_handler(move |_| ON_POOL.with(|p| p.set(Some(side))))
-            // The model's ops recurse deeply through burn's dispatch.
-            .stack_size(16 << 20)
-            .build()
-            .expect("build a single-thread pool")
-    })
-}
-
-static POOL_A: OnceLock<ThreadPool> = OnceLock::new();
-static POOL_B: OnceLock<ThreadPool> = OnceLock::new();
-
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Side {
     A,
     B,
 }
 
-fn other(side: Side) -> Side {
-    match side {
-        Side::A => Side::B,
-        Side::B => Side::A,
+impl Side {
+    fn other(self) -> Side {
+        match self {
+            Side::A => Side::B,
+            Side::B => Side::A,
+        }
     }
-}
 
-fn other_pool(side: Side) -> &'static ThreadPool {
-    match side {
-        Side::A => pool(&POOL_B, "cosmo-par-b"),
-        Side::B => pool(&POOL_A, "cosmo-par-a"),
+    /// This side's single-thread pool, built on first use; its thread
+    /// knows its side (`ON_POOL`).
+    fn pool(self) -> &'static ThreadPool {
+        static POOLS: [OnceLock<ThreadPool>; 2] = [OnceLock::new(), OnceLock::new()];
+        POOLS[self as usize].get_or_init(|| {
+            ThreadPoolBuilder::new()
+                .num_threads(1)
+                .thread_name(move |_| format!("cosmo-par-{}", ["a", "b"][self as usize]))
+                .start_handler(move |_| ON_POOL.with(|p| p.set(Some(self))))
+                // The model's ops recurse deeply through burn's dispatch.
+                .stack_size(16 << 20)
+                .build()
+                .expect("build a single-thread pool")
+        })
     }
 }
 
@@ -136,12 +126,12 @@ impl Par {
         // behind another caller's join on this very thread.
         let (a_state, b_state) = (AtomicU8::new(QUEUED), AtomicU8::new(QUEUED));
         let mut rb = None;
-        let ra = pool(&POOL_B, "cosmo-par-b").in_place_scope(|s| {
+        let ra = Side::B.pool().in_place_scope(|s| {
             s.spawn(|_| {
                 rb = Some(half(&b_state, b));
                 help_while(Side::B, &a_state);
             });
-            pool(&POOL_A, "cosmo-par-a").install(|| {
+            Side::A.pool().install(|| {
                 let ra = half(&a_state, a);
                 help_while(Side::A, &b_state);
                 ra
@@ -154,7 +144,7 @@ impl Par {
     /// unsplit at these shapes), or as is.
     pub fn serial<R: Send>(self, f: impl FnOnce() -> R + Send) -> R {
         if self.side_by_side && !IN_HALF.with(Cell::get) {
-            pool(&POOL_A, "cosmo-par-a").install(f)
+            Side::A.pool().install(f)
         } else {
             f()
         }
@@ -282,11 +272,11 @@ pub fn share_blocks(count: usize, f: impl Fn(usize) + Sync) {
     // Two ways to reach the other thread: the slot, polled by a thread
     // that finished its half of a join, and a job on its pool, run when
     // it is idle in rayon (woken, or when its current job ends).
-    let theirs = other(side) as usize;
+    let theirs = side.other() as usize;
     *OFFERED[theirs].lock().unwrap_or_else(|p| p.into_inner()) = Some(Arc::clone(&shared));
     HAS_OFFER[theirs].store(true, Ordering::Release);
     let helper = Arc::clone(&shared);
-    other_pool(side).spawn(move || helper.help());
+    side.other().pool().spawn(move || helper.help());
     // Closed and waited for even if a block panics here: the helper must
     // be out of `f` before `f` goes out of scope.
     let close = Close {

@@ -193,17 +193,18 @@ impl FusedBackend for Flex {
     }
 
     fn fused_linear(x: FlexTensor, weight: FlexTensor, bias: FlexTensor) -> FlexTensor {
-        let (x, w, b) = (dense(x), dense(weight), dense(bias));
-        let (k, ws) = (last_dim(&x), w.shape());
+        let (k, ws) = (last_dim(&x), weight.shape());
         assert!(
             ws.num_dims() == 2 && ws[0] == k,
             "linear: weight must be [{k}, n]"
         );
         let n = ws[1];
         let rows = x.shape().num_elements() / k.max(1);
+        // Decided before any dense copy: burn's product reads strides itself.
         if !linear::unpacked_pays(rows, n) {
-            return <Flex as ModuleOps<Flex>>::linear(x, w, Some(b));
+            return <Flex as ModuleOps<Flex>>::linear(x, weight, Some(bias));
         }
+        let (x, w, b) = (dense(x), dense(weight), dense(bias));
         let y = linear::linear_rows(slice(&x), rows, slice(&w), k, n, slice(&b));
         let mut dims = x.shape().to_vec();
         *dims.last_mut().expect("rank >= 1") = n;
