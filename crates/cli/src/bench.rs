@@ -88,7 +88,19 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
     };
     let dir = std::env::temp_dir().join(format!("cosmo_bench_train_{}", std::process::id()));
     cfg.run.out_dir = dir.clone();
-    cfg.pretrain.steps = if cfg.pretrain.steps > 0 { a.steps } else { 0 };
+    // Pretraining is timed whenever the config mixes tasks for it, even
+    // where the run itself skips it (the demo presets).
+    let mixes = [
+        cfg.pretrain.mlm,
+        cfg.pretrain.sap,
+        cfg.pretrain.og,
+        cfg.pretrain.mrc,
+    ];
+    cfg.pretrain.steps = if mixes.iter().any(|w| *w > 0.0) {
+        a.steps
+    } else {
+        0
+    };
     cfg.finetune.steps = a.steps.max(1);
     cfg.finetune.eval_every = 0;
     cfg.finetune.eval_splits.truncate(1);

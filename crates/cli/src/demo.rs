@@ -1,4 +1,5 @@
-//! `cosmo demo`: synthetic world -> pretrain -> DAgger fine-tune -> greedy
+//! `cosmo demo`: synthetic world -> DAgger fine-tune (pretraining if the
+//! presets enable it) -> greedy
 //! evaluation on unseen houses, COSMO beside DUET and the baselines. The
 //! last stdout line is one JSON object for scripts.
 

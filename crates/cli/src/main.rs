@@ -48,7 +48,7 @@ enum Command {
     Baseline(baseline::Args),
     /// Dataset tools: `data check` validates a dataset folder.
     Data(data::Args),
-    /// The main job: synthetic world, pretraining, DAgger fine-tuning, COSMO vs DUET vs baselines on unseen houses.
+    /// The main job: synthetic world, DAgger fine-tuning, COSMO vs DUET vs baselines on unseen houses.
     Demo(demo::Args),
     /// Pretraining + DAgger fine-tuning from a run preset (TOML), with --resume.
     Train(train::Args),

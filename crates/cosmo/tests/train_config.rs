@@ -60,6 +60,13 @@ fn bad_keys_name_the_file_and_the_key() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("model.feat_dim") && e.contains("16"), "{e}");
+    let e = RunConfig::from_toml_str(
+        "[finetune]\nsteps = 5\nteacher_weight = 0.0\nsample_weight = 0.0\n",
+        "v.toml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("v.toml") && e.contains("sample_weight"), "{e}");
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! The demo job: one synthetic world, COSMO and DUET trained with the same
-//! recipe (MLM + SAP pretraining, DAgger fine-tuning) at CPU size, both
+//! recipe (DAgger fine-tuning; the presets' pretraining phase is off, as it
+//! measured worse at this size) at CPU size, both
 //! scored greedily on val_unseen (houses never seen in training) by the
 //! standard evaluator from their official-format predictions, next to the
 //! reference baselines on the same episodes.

@@ -282,57 +282,42 @@ pub fn finetune(
             } else {
                 OgLoss::Off
             };
-            let tf = rollout_og(
-                m,
-                data,
-                &items,
-                Feedback::Teacher,
-                f.max_actions,
-                og,
-                rng,
-                &device,
-            )?;
-            let sp = rollout_og(
-                m,
-                data,
-                &items,
-                Feedback::Sample,
-                f.max_actions,
-                og,
-                rng,
-                &device,
-            )?;
-            let zero = || Tensor::<1>::zeros([1], &device);
-            let mut loss = tf.loss.unwrap_or_else(zero) * f.teacher_weight
-                + sp.loss.unwrap_or_else(zero) * f.sample_weight;
-            // DUET weights each rollout's OG loss as its navigation loss.
-            for (l, w) in [
-                (&tf.og_loss, f.teacher_weight),
-                (&sp.og_loss, f.sample_weight),
-            ] {
-                if let Some(l) = l {
-                    loss = loss + l.clone() * (w * f.og_weight);
-                }
-            }
+            // A rollout whose loss weight is zero would only cost time.
+            let mut loss = Tensor::<1>::zeros([1], &device);
             let mut info = StepInfo {
-                samples: 2 * items.len(),
+                samples: 0,
                 fields: Map::new(),
             };
-            info.fields.insert(
-                "tf_acc".into(),
-                json!(tf.agree as f64 / tf.decisions.max(1) as f64),
-            );
-            info.fields.insert(
-                "sample_acc".into(),
-                json!(sp.agree as f64 / sp.decisions.max(1) as f64),
-            );
+            let (mut og_targets, mut og_correct) = (0, 0);
+            for (feedback, weight, acc_key) in [
+                (Feedback::Teacher, f.teacher_weight, "tf_acc"),
+                (Feedback::Sample, f.sample_weight, "sample_acc"),
+            ] {
+                if weight <= 0.0 {
+                    continue;
+                }
+                let r = rollout_og(m, data, &items, feedback, f.max_actions, og, rng, &device)?;
+                if let Some(l) = r.loss {
+                    loss = loss + l * weight;
+                }
+                // DUET weights each rollout's OG loss as its navigation loss.
+                if let Some(l) = r.og_loss {
+                    loss = loss + l * (weight * f.og_weight);
+                }
+                info.samples += items.len();
+                info.fields.insert(
+                    acc_key.into(),
+                    json!(r.agree as f64 / r.decisions.max(1) as f64),
+                );
+                og_targets += r.og_targets;
+                og_correct += r.og_correct;
+            }
             if og != OgLoss::Off {
-                let targets = tf.og_targets + sp.og_targets;
                 info.fields.insert(
                     "og_acc".into(),
-                    json!((tf.og_correct + sp.og_correct) as f64 / targets.max(1) as f64),
+                    json!(og_correct as f64 / og_targets.max(1) as f64),
                 );
-                info.fields.insert("og_targets".into(), json!(targets));
+                info.fields.insert("og_targets".into(), json!(og_targets));
             }
             Ok((loss, info))
         },
@@ -442,6 +427,13 @@ pub fn pretrain_run(
     data: &NavData,
     opts: &RunOptions,
 ) -> Result<(NavModel, PhaseSummary, PathBuf), CosmoError> {
+    if cfg.pretrain.steps == 0 {
+        return Err(CosmoError::Config {
+            file: "<run config>".into(),
+            key: "pretrain.steps".into(),
+            detail: "expected at least 1 for `cosmo pretrain` (the demo presets set 0)".into(),
+        });
+    }
     let out = &cfg.run.out_dir;
     atomic_write(&out.join("config.toml"), cfg.to_toml().as_bytes())?;
     let log_path = out.join("log.jsonl");

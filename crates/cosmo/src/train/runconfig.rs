@@ -382,6 +382,22 @@ impl RunConfig {
         if self.finetune.og_weight < 0.0 || !self.finetune.og_weight.is_finite() {
             return Err(("finetune.og_weight", "expected a finite value >= 0".into()));
         }
+        let f = &self.finetune;
+        if [f.teacher_weight, f.sample_weight]
+            .iter()
+            .any(|w| *w < 0.0 || !w.is_finite())
+        {
+            return Err((
+                "finetune",
+                "teacher_weight and sample_weight must be finite and >= 0".into(),
+            ));
+        }
+        if f.steps > 0 && f.teacher_weight <= 0.0 && f.sample_weight <= 0.0 {
+            return Err((
+                "finetune",
+                "at least one of teacher_weight, sample_weight needs to be positive".into(),
+            ));
+        }
         if self.finetune.max_actions == 0 {
             return Err(("finetune.max_actions", "expected at least 1".into()));
         }
