@@ -9,6 +9,7 @@ fn shipped_presets_parse() {
     for f in [
         "run_demo_cosmo.toml",
         "run_demo_duet.toml",
+        "run_demo_reverie.toml",
         "run_r2r_paper.toml",
         "run_reverie_paper.toml",
     ] {
