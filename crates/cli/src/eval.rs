@@ -28,7 +28,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let cfg = RunConfig::from_toml_file(&a.config)?;
-    let (cfg, mut data) = prepare(&cfg)?;
+    let (cfg, mut data) = prepare(&cfg).map_err(|e| e.in_file(&a.config))?;
     let r = eval_checkpoint(&cfg, &data, &a.checkpoint, &a.split)?;
     // REVERIE: predictions carry predObjId (the best OG score at the final
     // viewpoint), written by `write_official` below.

@@ -8,8 +8,9 @@ pub use crate::train::Args;
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let cfg = RunConfig::from_toml_file(&a.config)?;
-    let (cfg, data) = prepare(&cfg)?;
-    let (_, s, log) = pretrain_run(&cfg, &data, &a.options())?;
+    let named = |e: cosmo::error::CosmoError| e.in_file(&a.config);
+    let (cfg, data) = prepare(&cfg).map_err(named)?;
+    let (_, s, log) = pretrain_run(&cfg, &data, &a.options()).map_err(named)?;
     crate::curves::draw_run_curves(&log, &cfg.run.name)?;
     println!(
         "pretrain: {} steps in {:.0} s, {:.1} samples/s; checkpoint {}/pretrain_last.*",

@@ -32,8 +32,9 @@ impl Args {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let cfg = RunConfig::from_toml_file(&a.config)?;
-    let (cfg, data) = prepare(&cfg)?;
-    let out = train(&cfg, &data, &a.options())?;
+    let named = |e: cosmo::error::CosmoError| e.in_file(&a.config);
+    let (cfg, data) = prepare(&cfg).map_err(named)?;
+    let out = train(&cfg, &data, &a.options()).map_err(named)?;
     let pictures = crate::curves::draw_run_curves(&out.log_path, &cfg.run.name)?;
     if let Some(p) = &out.pretrain {
         println!(

@@ -15,7 +15,7 @@ use burn::tensor::activation::{log_softmax, softmax};
 use vln::env::{EpisodeSpec, NavEnv};
 use vln::geometry::NUM_VIEWS;
 
-use crate::error::CosmoError;
+use crate::error::{CosmoError, RUN_CONFIG};
 use crate::model::NavModel;
 use crate::ops;
 
@@ -61,7 +61,7 @@ pub fn mrc_loss(
     let classes = data.logit_dim();
     if classes == 0 {
         return Err(CosmoError::Config {
-            file: "<run config>".into(),
+            file: RUN_CONFIG.into(),
             key: "pretrain.mrc".into(),
             detail: "MRC needs view features with class logits (synthetic logit_dim > 0, or a 768+1000 feature file)".into(),
         });

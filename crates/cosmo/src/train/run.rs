@@ -18,7 +18,7 @@ use serde_json::{json, Map, Value};
 
 use vln::synth;
 
-use crate::error::CosmoError;
+use crate::error::{CosmoError, RUN_CONFIG};
 use crate::model::NavModel;
 
 use super::checkpoint::atomic_write;
@@ -55,7 +55,7 @@ pub fn prepare(cfg: &RunConfig) -> Result<(RunConfig, NavData), CosmoError> {
         }
         "files" => {
             let dir = d.dir.as_ref().ok_or_else(|| CosmoError::Config {
-                file: "<run config>".into(),
+                file: RUN_CONFIG.into(),
                 key: "data.dir".into(),
                 detail: "a dataset folder is required when data.source = \"files\"".into(),
             })?;
@@ -74,7 +74,7 @@ pub fn prepare(cfg: &RunConfig) -> Result<(RunConfig, NavData), CosmoError> {
         }
         other => {
             return Err(CosmoError::Config {
-                file: "<run config>".into(),
+                file: RUN_CONFIG.into(),
                 key: "data.source".into(),
                 detail: format!("expected \"synthetic\" or \"files\", got \"{other}\""),
             })
@@ -127,10 +127,10 @@ pub fn pretrain(
     log: &mut JsonlLog,
 ) -> Result<(NavModel, PhaseSummary), CosmoError> {
     let p = &cfg.pretrain;
-    check_tasks(p, "<run config>", data.logit_dim())?;
+    check_tasks(p, RUN_CONFIG, data.logit_dim())?;
     if p.og > 0.0 && data.task != Task::Reverie {
         return Err(CosmoError::Config {
-            file: "<run config>".into(),
+            file: RUN_CONFIG.into(),
             key: "pretrain.og".into(),
             detail: "the OG task needs REVERIE data (run.task = \"reverie\")".into(),
         });
@@ -429,7 +429,7 @@ pub fn pretrain_run(
 ) -> Result<(NavModel, PhaseSummary, PathBuf), CosmoError> {
     if cfg.pretrain.steps == 0 {
         return Err(CosmoError::Config {
-            file: "<run config>".into(),
+            file: RUN_CONFIG.into(),
             key: "pretrain.steps".into(),
             detail: "expected at least 1 for `cosmo pretrain` (the demo presets set 0)".into(),
         });
