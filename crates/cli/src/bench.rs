@@ -90,13 +90,7 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
     cfg.run.out_dir = dir.clone();
     // Pretraining is timed whenever the config mixes tasks for it, even
     // where the run itself skips it (the demo presets).
-    let mixes = [
-        cfg.pretrain.mlm,
-        cfg.pretrain.sap,
-        cfg.pretrain.og,
-        cfg.pretrain.mrc,
-    ];
-    cfg.pretrain.steps = if mixes.iter().any(|w| *w > 0.0) {
+    cfg.pretrain.steps = if cfg.pretrain.mix().iter().any(|w| *w > 0.0) {
         a.steps
     } else {
         0

@@ -70,7 +70,7 @@ impl PretrainTask {
 /// The task of a step, by mix ratio (OG and MRC last, so mixes without
 /// them draw as before).
 pub fn draw_task(cfg: &PretrainSection, rng: &mut Rng) -> PretrainTask {
-    match rng.weighted(&[cfg.mlm, cfg.sap, cfg.og, cfg.mrc]) {
+    match rng.weighted(&cfg.mix()) {
         0 => PretrainTask::Mlm,
         1 => PretrainTask::Sap,
         2 => PretrainTask::Og,
@@ -87,7 +87,7 @@ pub fn check_tasks(cfg: &PretrainSection, file: &str, logit_dim: usize) -> Resul
             detail: "MRC needs view features with class logits (synthetic `data.synth.logit_dim` > 0, or a 768+1000 feature file): set it to 0 or use such features".into(),
         });
     }
-    if cfg.mlm + cfg.sap + cfg.og + cfg.mrc <= 0.0 {
+    if cfg.mix().iter().sum::<f64>() <= 0.0 {
         return Err(CosmoError::Config {
             file: file.into(),
             key: "pretrain".into(),

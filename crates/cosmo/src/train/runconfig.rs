@@ -155,6 +155,13 @@ pub struct PretrainSection {
     pub checkpoint_every: u64,
 }
 
+impl PretrainSection {
+    /// The mix ratios in draw order: MLM, SAP, OG, MRC.
+    pub fn mix(&self) -> [f64; 4] {
+        [self.mlm, self.sap, self.og, self.mrc]
+    }
+}
+
 impl Default for PretrainSection {
     fn default() -> Self {
         PretrainSection {
@@ -349,16 +356,13 @@ impl RunConfig {
             }
         }
         let p = &self.pretrain;
-        if p.steps > 0 && [p.mlm, p.mrc, p.sap, p.og].iter().all(|w| *w <= 0.0) {
+        if p.steps > 0 && p.mix().iter().all(|w| *w <= 0.0) {
             return Err((
                 "pretrain",
                 "at least one of mlm, mrc, sap, og needs a positive ratio".into(),
             ));
         }
-        if [p.mlm, p.mrc, p.sap, p.og]
-            .iter()
-            .any(|w| *w < 0.0 || !w.is_finite())
-        {
+        if p.mix().iter().any(|w| *w < 0.0 || !w.is_finite()) {
             return Err(("pretrain", "mix ratios must be finite and >= 0".into()));
         }
         if p.og > 0.0 && !self.model.og_head {
@@ -379,18 +383,15 @@ impl RunConfig {
                 "REVERIE runs ground objects: expected model.og_head = true".into(),
             ));
         }
-        if self.finetune.og_weight < 0.0 || !self.finetune.og_weight.is_finite() {
-            return Err(("finetune.og_weight", "expected a finite value >= 0".into()));
-        }
         let f = &self.finetune;
-        if [f.teacher_weight, f.sample_weight]
-            .iter()
-            .any(|w| *w < 0.0 || !w.is_finite())
-        {
-            return Err((
-                "finetune",
-                "teacher_weight and sample_weight must be finite and >= 0".into(),
-            ));
+        for (key, w) in [
+            ("finetune.teacher_weight", f.teacher_weight),
+            ("finetune.sample_weight", f.sample_weight),
+            ("finetune.og_weight", f.og_weight),
+        ] {
+            if w < 0.0 || !w.is_finite() {
+                return Err((key, "expected a finite value >= 0".into()));
+            }
         }
         if f.steps > 0 && f.teacher_weight <= 0.0 && f.sample_weight <= 0.0 {
             return Err((
@@ -398,7 +399,7 @@ impl RunConfig {
                 "at least one of teacher_weight, sample_weight needs to be positive".into(),
             ));
         }
-        if self.finetune.max_actions == 0 {
+        if f.max_actions == 0 {
             return Err(("finetune.max_actions", "expected at least 1".into()));
         }
         for s in &self.finetune.eval_splits {
