@@ -47,18 +47,6 @@ pub struct ScanGraph {
     candidates: Vec<Vec<Candidate>>,
 }
 
-#[derive(Deserialize)]
-struct RawViewpoint {
-    image_id: String,
-    pose: Vec<f64>,
-    included: bool,
-    unobstructed: Vec<bool>,
-    #[serde(default)]
-    visible: Option<Vec<bool>>,
-    #[serde(default)]
-    height: Option<f64>,
-}
-
 impl ScanGraph {
     /// Builds a graph from nodes and undirected edges (index pairs); edge
     /// weights are the Euclidean distances between positions.
@@ -115,55 +103,8 @@ impl ScanGraph {
     /// Parses and validates the text of a `<scan>_connectivity.json` file;
     /// `path` is used for error messages only.
     pub fn from_json(scan: &str, path: &Path, text: &str) -> Result<Self> {
-        let raw: Vec<RawViewpoint> =
-            serde_json::from_str(text).map_err(|e| Error::json(path, e))?;
+        let raw = parse_connectivity(path, text)?;
         let n = raw.len();
-        for (i, v) in raw.iter().enumerate() {
-            let key = |field: &str| format!("viewpoint {} (#{i}) field {field}", v.image_id);
-            if v.pose.len() != 16 {
-                return Err(Error::invalid(
-                    path,
-                    key("pose"),
-                    format!("expected 16 numbers, found {}", v.pose.len()),
-                ));
-            }
-            if v.pose.iter().any(|x| !x.is_finite()) {
-                return Err(Error::invalid(path, key("pose"), "expected finite numbers"));
-            }
-            if v.unobstructed.len() != n {
-                return Err(Error::invalid(
-                    path,
-                    key("unobstructed"),
-                    format!(
-                        "expected {n} booleans (one per viewpoint), found {}",
-                        v.unobstructed.len()
-                    ),
-                ));
-            }
-            if let Some(vis) = &v.visible {
-                if vis.len() != n {
-                    return Err(Error::invalid(
-                        path,
-                        key("visible"),
-                        format!(
-                            "expected {n} booleans (one per viewpoint), found {}",
-                            vis.len()
-                        ),
-                    ));
-                }
-            }
-        }
-        for i in 0..n {
-            for j in (i + 1)..n {
-                if raw[i].unobstructed[j] != raw[j].unobstructed[i] {
-                    return Err(Error::invalid(
-                        path,
-                        format!("viewpoint {} field unobstructed[{j}]", raw[i].image_id),
-                        format!("expected the same value as unobstructed[{i}] of viewpoint {} (graphs are undirected)", raw[j].image_id),
-                    ));
-                }
-            }
-        }
         // Keep included viewpoints only, renumbered densely in file order.
         let mut new_ix = vec![usize::MAX; n];
         let mut nodes = Vec::new();
@@ -261,6 +202,74 @@ impl ScanGraph {
     pub fn candidates(&self, i: usize) -> &[Candidate] {
         &self.candidates[i]
     }
+}
+
+/// One entry of a `<scan>_connectivity.json` file, as written.
+#[derive(Deserialize)]
+pub(crate) struct RawViewpoint {
+    pub image_id: String,
+    pub pose: Vec<f64>,
+    pub included: bool,
+    pub unobstructed: Vec<bool>,
+    #[serde(default)]
+    pub visible: Option<Vec<bool>>,
+    #[serde(default)]
+    pub height: Option<f64>,
+}
+
+/// Parses a connectivity file and checks its shape (16-number finite poses,
+/// one `unobstructed` / `visible` flag per viewpoint, symmetric
+/// `unobstructed`); every viewpoint is kept, in file order.
+pub(crate) fn parse_connectivity(path: &Path, text: &str) -> Result<Vec<RawViewpoint>> {
+    let raw: Vec<RawViewpoint> = serde_json::from_str(text).map_err(|e| Error::json(path, e))?;
+    let n = raw.len();
+    for (i, v) in raw.iter().enumerate() {
+        let key = |field: &str| format!("viewpoint {} (#{i}) field {field}", v.image_id);
+        if v.pose.len() != 16 {
+            return Err(Error::invalid(
+                path,
+                key("pose"),
+                format!("expected 16 numbers, found {}", v.pose.len()),
+            ));
+        }
+        if v.pose.iter().any(|x| !x.is_finite()) {
+            return Err(Error::invalid(path, key("pose"), "expected finite numbers"));
+        }
+        if v.unobstructed.len() != n {
+            return Err(Error::invalid(
+                path,
+                key("unobstructed"),
+                format!(
+                    "expected {n} booleans (one per viewpoint), found {}",
+                    v.unobstructed.len()
+                ),
+            ));
+        }
+        if let Some(vis) = &v.visible {
+            if vis.len() != n {
+                return Err(Error::invalid(
+                    path,
+                    key("visible"),
+                    format!(
+                        "expected {n} booleans (one per viewpoint), found {}",
+                        vis.len()
+                    ),
+                ));
+            }
+        }
+    }
+    for i in 0..n {
+        for j in (i + 1)..n {
+            if raw[i].unobstructed[j] != raw[j].unobstructed[i] {
+                return Err(Error::invalid(
+                        path,
+                        format!("viewpoint {} field unobstructed[{j}]", raw[i].image_id),
+                        format!("expected the same value as unobstructed[{i}] of viewpoint {} (graphs are undirected)", raw[j].image_id),
+                    ));
+            }
+        }
+    }
+    Ok(raw)
 }
 
 fn euclid(a: [f64; 3], b: [f64; 3]) -> f64 {

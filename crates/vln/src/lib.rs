@@ -16,6 +16,7 @@ pub mod features;
 pub mod geometry;
 pub mod graph;
 pub mod loader;
+pub mod mattersim;
 pub mod metrics;
 pub mod preds;
 pub mod synth;
