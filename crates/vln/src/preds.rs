@@ -83,6 +83,12 @@ fn parse_step(file: &Path, id: &str, k: usize, v: &Value, out: &mut Vec<TrajPoin
 /// Parses prediction text in either format; `file` names it in errors.
 pub fn parse_predictions(file: &Path, text: &str) -> Result<Vec<Prediction>> {
     let raw: Vec<Value> = serde_json::from_str(text).map_err(|e| Error::json(file, e))?;
+    predictions_from_json(file, &raw)
+}
+
+/// Reads already-parsed prediction items (either format), e.g. a list built
+/// in memory; `file` names their source in errors.
+pub fn predictions_from_json(file: &Path, raw: &[Value]) -> Result<Vec<Prediction>> {
     let mut out = Vec::with_capacity(raw.len());
     for (k, item) in raw.iter().enumerate() {
         let obj = item
@@ -172,3 +178,35 @@ pub fn write_official(file: &Path, preds: &[Prediction]) -> Result<()> {
 }
 
 pub use crate::atomic::write_atomic;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn in_memory_items_read_like_the_file() {
+        let items = json!([
+            {"instr_id": "7_0", "trajectory": [["a", 0.5, 0.0], ["b", 1.0, -0.1]], "predObjId": 12},
+            {"instr_id": 8, "trajectory": [["a"], ["a", "c"]]}
+        ]);
+        let list = items.as_array().unwrap();
+        let from_list = predictions_from_json(Path::new("<list>"), list).unwrap();
+        let from_text = parse_predictions(Path::new("p.json"), &items.to_string()).unwrap();
+        assert_eq!(from_list, from_text);
+        assert_eq!(from_list[0].pred_obj_id.as_deref(), Some("12"));
+        assert_eq!(from_list[0].trajectory[1].heading, Some(1.0));
+        assert_eq!(from_list[1].instr_id, "8");
+        assert_eq!(from_list[1].viewpoints(), vec!["a", "c"]);
+    }
+
+    #[test]
+    fn in_memory_errors_name_the_source_and_item() {
+        let list = vec![json!({"instr_id": "1_0", "trajectory": [[3, 0.0, 0.0]]})];
+        let e = predictions_from_json(Path::new("<list>"), &list).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "<list>: 1_0 trajectory[0]: expected [viewpoint, heading, elevation] or a list of viewpoint ids"
+        );
+    }
+}

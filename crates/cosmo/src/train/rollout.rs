@@ -6,7 +6,9 @@
 //! the visited node with the highest stop probability, walking back to it
 //! when the agent stopped (or ran out of actions) elsewhere. With REVERIE
 //! data and the OG head, a rollout also scores object grounding and
-//! predicts each episode's object.
+//! predicts each episode's object. Greedy decoding is [`Greedy`], a step
+//! at a time, so a loop that steps its own environment (the Python
+//! `Agent`) decodes exactly as [`rollout`] does.
 
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
@@ -16,7 +18,7 @@ use vln::expert::Action;
 use vln::geometry::NUM_VIEWS;
 
 use crate::error::CosmoError;
-use crate::model::NavModel;
+use crate::model::{EpisodeState, NavModel};
 
 use super::adapter::{step_inputs_objects, text_batch, VisitSteps};
 use super::data::{vln_err, NavData, NavItem};
@@ -148,6 +150,171 @@ fn best_object(scores: &[f32], v: usize, r: usize, n: usize) -> Option<usize> {
     (0..n).max_by(|&i, &j| row[i].total_cmp(&row[j]))
 }
 
+/// Greedy decoding of one batch of episodes, one environment step at a
+/// time: what [`rollout`] runs for [`Feedback::Greedy`]. Per step, call
+/// [`Greedy::act`] once and step the environment with its actions; then
+/// [`Greedy::finish`] applies DUET's end rule. The environment's episodes
+/// must be those whose instructions [`Greedy::begin`] encoded, in order.
+pub struct Greedy {
+    state: EpisodeState,
+    visits: Vec<VisitSteps>,
+    max_step_id: usize,
+    max_actions: usize,
+    /// Steps scored so far.
+    steps: usize,
+    /// Per row: (viewpoint, best object there) of the last observed step.
+    seen_obj: Vec<Option<(usize, Option<String>)>>,
+    /// The viewpoint of each row's last scored step, and its best stop.
+    scored_vp: Vec<Option<usize>>,
+    best_stop: Vec<Option<StopPick>>,
+}
+
+impl Greedy {
+    /// Encodes the batch's instructions (`[CLS] .. [SEP]` ids, one row per
+    /// episode) once; episodes get at most `max_actions` scored steps.
+    pub fn begin(
+        model: &NavModel,
+        data: &NavData,
+        tokens: &[&[u32]],
+        max_actions: usize,
+        device: &Device,
+    ) -> Result<Self, CosmoError> {
+        let b = tokens.len();
+        Ok(Greedy {
+            state: model.begin_episode(&text_batch(tokens, data.specials.pad), device)?,
+            visits: vec![VisitSteps::default(); b],
+            max_step_id: model.step_embedding.weight.dims()[0] - 1,
+            max_actions,
+            steps: 0,
+            seen_obj: vec![None; b],
+            scored_vp: vec![None; b],
+            best_stop: vec![None; b],
+        })
+    }
+
+    /// Steps scored so far.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// Scores the current step of every episode of `env` and returns each
+    /// running episode's argmax action (Stop for finished ones, and for all
+    /// once every episode is done or `max_actions` steps were scored).
+    pub fn act(
+        &mut self,
+        model: &NavModel,
+        data: &NavData,
+        env: &NavEnv,
+    ) -> Result<Vec<Action>, CosmoError> {
+        let b = env.len();
+        if env.all_done() || self.steps >= self.max_actions {
+            return Ok(vec![Action::Stop; b]);
+        }
+        let active: Vec<bool> = env.episodes().iter().map(|e| !e.done()).collect();
+        let nodes: Vec<usize> = env.episodes().iter().map(|e| e.map().current()).collect();
+        for (r, &node) in nodes.iter().enumerate() {
+            self.visits[r].mark(node, self.steps + 1);
+        }
+        let obs = env.observe();
+        let vps: Vec<usize> = obs.iter().map(|o| o.vp).collect();
+        let (pano, map, objects) = step_inputs_objects(data, &obs, &self.visits, self.max_step_id)?;
+        let out = model.step(&mut self.state, &pano, &map)?;
+        self.steps += 1;
+        let g = map.tokens;
+        let scores = host(&out.fused);
+        let valid = host_mask(&out.fused_mask);
+        if let Some(obj_scores) = &out.objects {
+            let os = host(obj_scores);
+            for r in (0..b).filter(|&r| active[r]) {
+                if let Some(objs) = &objects[r] {
+                    let best = best_object(&os, pano.tokens, r, objs.len());
+                    self.seen_obj[r] = Some((vps[r], best.map(|j| objs.obj_ids[j].clone())));
+                }
+            }
+        }
+        let mut actions = vec![Action::Stop; b];
+        for r in (0..b).filter(|&r| active[r]) {
+            let row = &scores[r * g..(r + 1) * g];
+            let ok = &valid[r * g..(r + 1) * g];
+            let argmax = (0..g)
+                .filter(|&k| ok[k])
+                .max_by(|&i, &j| row[i].total_cmp(&row[j]))
+                .unwrap_or(0);
+            let obj = self.seen_obj[r]
+                .as_ref()
+                .filter(|(vp, _)| *vp == vps[r])
+                .and_then(|(_, o)| o.clone());
+            pick_stop(&mut self.best_stop[r], stop_prob(row, ok), nodes[r], obj);
+            self.scored_vp[r] = Some(vps[r]);
+            actions[r] = action_of(argmax);
+        }
+        Ok(actions)
+    }
+
+    /// DUET's end of a greedy batch: stops the episodes still running, and
+    /// ends every episode at the visited node where its stop probability was
+    /// highest (walking back there if need be, see [`NavEnv::end_at`]).
+    /// Returns each episode's object predicted there.
+    pub fn finish(
+        mut self,
+        model: &NavModel,
+        data: &NavData,
+        env: &mut NavEnv,
+    ) -> Result<Vec<Option<String>>, CosmoError> {
+        let b = env.len();
+        // Episodes that ended by moving (out of actions, map exhausted) stand
+        // on a viewpoint never scored: one more observation scores its stop
+        // probability and grounds the object there.
+        let last_vp = |e: &vln::env::Episode| e.trajectory().last().expect("non-empty").0;
+        let unscored: Vec<bool> = env
+            .episodes()
+            .iter()
+            .zip(&self.scored_vp)
+            .map(|(e, s)| s.is_some_and(|vp| vp != last_vp(e)))
+            .collect();
+        if unscored.contains(&true) {
+            for (r, e) in env.episodes().iter().enumerate() {
+                self.visits[r].mark(e.map().current(), self.steps + 1);
+            }
+            let obs = env.observe();
+            let (pano, map, objects) =
+                step_inputs_objects(data, &obs, &self.visits, self.max_step_id)?;
+            let out = model.step(&mut self.state, &pano, &map)?;
+            let g = map.tokens;
+            let scores = host(&out.fused);
+            let valid = host_mask(&out.fused_mask);
+            let os = out.objects.as_ref().map(host);
+            for (r, o) in obs.iter().enumerate() {
+                if !unscored[r] {
+                    continue;
+                }
+                let obj = match (&os, &objects[r]) {
+                    (Some(os), Some(objs)) => {
+                        best_object(os, pano.tokens, r, objs.len()).map(|j| objs.obj_ids[j].clone())
+                    }
+                    _ => None,
+                };
+                let p = stop_prob(&scores[r * g..(r + 1) * g], &valid[r * g..(r + 1) * g]);
+                pick_stop(&mut self.best_stop[r], p, o.map.current(), obj);
+            }
+        }
+        // Episodes still running at the action budget stop first.
+        env.step(&vec![Action::Stop; b]).map_err(vln_err)?;
+        for (r, pick) in self.best_stop.iter().enumerate() {
+            if let Some(p) = pick {
+                if p.node != env.episode(r).map().current() {
+                    env.end_at(r, p.node).map_err(vln_err)?;
+                }
+            }
+        }
+        Ok(self
+            .best_stop
+            .into_iter()
+            .map(|p| p.and_then(|p| p.obj))
+            .collect())
+    }
+}
+
 /// [`rollout`] with object grounding scored as `og` says.
 #[allow(clippy::too_many_arguments)]
 pub fn rollout_og(
@@ -164,6 +331,24 @@ pub fn rollout_og(
     let specs = items.iter().map(|it| data.spec(it)).collect();
     let mut env = NavEnv::new(&data.conn, specs).map_err(vln_err)?;
     let tokens: Vec<&[u32]> = items.iter().map(|it| it.tokens.as_slice()).collect();
+    if feedback == Feedback::Greedy {
+        let mut greedy = Greedy::begin(model, data, &tokens, max_actions, device)?;
+        while !env.all_done() && greedy.steps() < max_actions {
+            let actions = greedy.act(model, data, &env)?;
+            env.step(&actions).map_err(vln_err)?;
+        }
+        let pred_objs = greedy.finish(model, data, &mut env)?;
+        return Ok(Rollout {
+            loss: None,
+            env,
+            decisions: 0,
+            agree: 0,
+            og_loss: None,
+            og_targets: 0,
+            og_correct: 0,
+            pred_objs,
+        });
+    }
     let mut state = model.begin_episode(&text_batch(&tokens, data.specials.pad), device)?;
     let mut visits = vec![VisitSteps::default(); b];
     let max_step_id = model.step_embedding.weight.dims()[0] - 1;
@@ -173,16 +358,11 @@ pub fn rollout_og(
     let (mut og_targets, mut og_correct) = (0, 0);
     // Per row: (viewpoint, best object there) of the last observed step.
     let mut seen_obj: Vec<Option<(usize, Option<String>)>> = vec![None; b];
-    // Greedy: the viewpoint of each row's last scored step, and its best stop.
-    let mut scored_vp: Vec<Option<usize>> = vec![None; b];
-    let mut best_stop: Vec<Option<StopPick>> = vec![None; b];
-    let mut steps_run = 0;
     for t in 0..max_actions {
         if env.all_done() {
             break;
         }
         let active: Vec<bool> = env.episodes().iter().map(|e| !e.done()).collect();
-        let nodes: Vec<usize> = env.episodes().iter().map(|e| e.map().current()).collect();
         for (r, e) in env.episodes().iter().enumerate() {
             visits[r].mark(e.map().current(), t + 1);
         }
@@ -193,15 +373,10 @@ pub fn rollout_og(
             (p, m, o, vps)
         };
         let out = model.step(&mut state, &pano, &map)?;
-        steps_run = t + 1;
         let g = map.tokens;
         let scores = host(&out.fused);
         let valid = host_mask(&out.fused_mask);
-        let experts = if feedback == Feedback::Greedy {
-            vec![Action::Stop; b]
-        } else {
-            env.expert_actions()
-        };
+        let experts = env.expert_actions();
         if let Some(obj_scores) = &out.objects {
             let v = pano.tokens;
             let os = host(obj_scores);
@@ -218,7 +393,6 @@ pub fn rollout_og(
                     continue;
                 };
                 let scored = active[r]
-                    && feedback != Feedback::Greedy
                     && match og {
                         OgLoss::Off => false,
                         OgLoss::AtGoals => target.goals.contains(&vps[r]),
@@ -261,7 +435,7 @@ pub fn rollout_og(
                 .unwrap_or(0);
             let chosen = match feedback {
                 Feedback::Teacher => token_of(experts[r]),
-                Feedback::Greedy => argmax,
+                Feedback::Greedy => unreachable!("greedy rollouts run in `Greedy`"),
                 Feedback::Sample => {
                     let m = row
                         .iter()
@@ -281,100 +455,35 @@ pub fn rollout_og(
                     rng.weighted(&w)
                 }
             };
-            if active[r] && feedback == Feedback::Greedy {
-                let obj = seen_obj[r]
-                    .as_ref()
-                    .filter(|(vp, _)| *vp == vps[r])
-                    .and_then(|(_, o)| o.clone());
-                pick_stop(&mut best_stop[r], stop_prob(row, ok), nodes[r], obj);
-                scored_vp[r] = Some(vps[r]);
-            }
-            if active[r] && feedback != Feedback::Greedy {
+            if active[r] {
                 decisions += 1;
                 agree += (argmax == token_of(experts[r])) as usize;
             }
             actions.push(action_of(chosen));
         }
-        if feedback != Feedback::Greedy {
-            let n_active = active.iter().filter(|a| **a).count();
-            if n_active > 0 {
-                let targets: Vec<i64> = experts.iter().map(|a| token_of(*a) as i64).collect();
-                let weights: Vec<f32> = active
-                    .iter()
-                    .map(|a| if *a { 1.0 / n_active as f32 } else { 0.0 })
-                    .collect();
-                let tgt = Tensor::<1, Int>::from_data(TensorData::new(targets, [b]), device)
-                    .reshape([b, 1]);
-                let w = Tensor::<1>::from_data(TensorData::new(weights, [b]), device);
-                let nll = log_softmax(out.fused, 1).gather(1, tgt).reshape([b]).neg();
-                let step_loss = (nll * w).sum();
-                loss = Some(match loss {
-                    None => step_loss,
-                    Some(l) => l + step_loss,
-                });
-            }
+        let n_active = active.iter().filter(|a| **a).count();
+        if n_active > 0 {
+            let targets: Vec<i64> = experts.iter().map(|a| token_of(*a) as i64).collect();
+            let weights: Vec<f32> = active
+                .iter()
+                .map(|a| if *a { 1.0 / n_active as f32 } else { 0.0 })
+                .collect();
+            let tgt =
+                Tensor::<1, Int>::from_data(TensorData::new(targets, [b]), device).reshape([b, 1]);
+            let w = Tensor::<1>::from_data(TensorData::new(weights, [b]), device);
+            let nll = log_softmax(out.fused, 1).gather(1, tgt).reshape([b]).neg();
+            let step_loss = (nll * w).sum();
+            loss = Some(match loss {
+                None => step_loss,
+                Some(l) => l + step_loss,
+            });
         }
         env.step(&actions).map_err(vln_err)?;
     }
-    if feedback == Feedback::Greedy {
-        // Episodes that ended by moving (out of actions, map exhausted) stand
-        // on a viewpoint never scored: one more observation scores its stop
-        // probability and grounds the object there.
-        let last_vp = |e: &vln::env::Episode| e.trajectory().last().expect("non-empty").0;
-        let unscored: Vec<bool> = env
-            .episodes()
-            .iter()
-            .zip(&scored_vp)
-            .map(|(e, s)| s.is_some_and(|vp| vp != last_vp(e)))
-            .collect();
-        if unscored.contains(&true) {
-            for (r, e) in env.episodes().iter().enumerate() {
-                visits[r].mark(e.map().current(), steps_run + 1);
-            }
-            let obs = env.observe();
-            let (pano, map, objects) = step_inputs_objects(data, &obs, &visits, max_step_id)?;
-            let out = model.step(&mut state, &pano, &map)?;
-            let g = map.tokens;
-            let scores = host(&out.fused);
-            let valid = host_mask(&out.fused_mask);
-            let os = out.objects.as_ref().map(host);
-            for (r, o) in obs.iter().enumerate() {
-                if !unscored[r] {
-                    continue;
-                }
-                let obj = match (&os, &objects[r]) {
-                    (Some(os), Some(objs)) => {
-                        best_object(os, pano.tokens, r, objs.len()).map(|j| objs.obj_ids[j].clone())
-                    }
-                    _ => None,
-                };
-                let p = stop_prob(&scores[r * g..(r + 1) * g], &valid[r * g..(r + 1) * g]);
-                pick_stop(&mut best_stop[r], p, o.map.current(), obj);
-            }
-        }
-        // DUET's end rule: every episode ends at the visited node where its
-        // stop probability was highest (walking back there if need be);
-        // episodes still running at the action budget stop first.
-        env.step(&vec![Action::Stop; b]).map_err(vln_err)?;
-        for (r, pick) in best_stop.iter().enumerate() {
-            if let Some(p) = pick {
-                if p.node != env.episode(r).map().current() {
-                    env.end_at(r, p.node).map_err(vln_err)?;
-                }
-            }
-        }
-    }
-    let pred_objs = if feedback == Feedback::Greedy {
-        best_stop
-            .into_iter()
-            .map(|p| p.and_then(|p| p.obj))
-            .collect()
-    } else {
-        seen_obj
-            .into_iter()
-            .map(|s| s.and_then(|(_, o)| o))
-            .collect()
-    };
+    let pred_objs = seen_obj
+        .into_iter()
+        .map(|s| s.and_then(|(_, o)| o))
+        .collect();
     Ok(Rollout {
         loss,
         env,
