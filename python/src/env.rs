@@ -97,16 +97,6 @@ fn bad_batch_size(n: usize) -> PyErr {
     PyValueError::new_err(format!("batch_size {n}: expected at least 1"))
 }
 
-fn task_of(task: &str) -> PyResult<Task> {
-    match task {
-        "r2r" => Ok(Task::R2r),
-        "reverie" => Ok(Task::Reverie),
-        other => Err(PyValueError::new_err(format!(
-            "task {other:?}: expected \"r2r\" or \"reverie\""
-        ))),
-    }
-}
-
 /// The episodes of one annotation file, one per instruction, as
 /// `instr_items` expands them. Token ids are not kept (tokenising is the
 /// agent's business), so episodes without DUET's `instr_encodings` are
@@ -440,7 +430,15 @@ impl Env {
     fn pick(&self, episodes: &Bound<'_, PyAny>) -> PyResult<Vec<usize>> {
         let n = self.items.len();
         let mut out = Vec::new();
-        for v in episodes.try_iter()? {
+        // One instr_id or index stands for itself, not for its characters.
+        let one =
+            episodes.is_instance_of::<pyo3::types::PyString>() || index_value(episodes).is_some();
+        let list = if one {
+            PyList::new(episodes.py(), [episodes])?.into_any()
+        } else {
+            episodes.clone()
+        };
+        for v in list.try_iter()? {
             let v = v?;
             if let Ok(id) = v.extract::<String>() {
                 let k = self.by_id.get(&id).ok_or_else(|| {
@@ -524,7 +522,7 @@ impl Env {
         bboxes: Option<PathBuf>,
         batch_size: usize,
     ) -> Result<Self> {
-        let task = task_of(task)?;
+        let task = crate::score::parse_task(task)?;
         let files = paths_of(annotations)?;
         let conn = Connectivity::new(connectivity)?;
         let obj2vps = match (task, &bboxes) {
@@ -610,6 +608,12 @@ impl Env {
         batch_size: Option<usize>,
     ) -> Result<Bound<'py, PyList>> {
         let picked = match episodes {
+            Some(_) if batch_size.is_some() => {
+                return Err(PyValueError::new_err(
+                    "reset: pass episodes or batch_size, not both (episodes fixes the batch)",
+                )
+                .into())
+            }
             Some(e) => self.pick(e)?,
             None => {
                 let n = batch_size.unwrap_or(self.batch_size);

@@ -38,7 +38,8 @@ impl Preds {
     }
 }
 
-fn parse_task(task: &str) -> PyResult<Task> {
+/// `"r2r"` or `"reverie"`, any case (shared by `score` and `Env`).
+pub(crate) fn parse_task(task: &str) -> PyResult<Task> {
     match task.to_ascii_lowercase().as_str() {
         "r2r" => Ok(Task::R2r),
         "reverie" => Ok(Task::Reverie),
@@ -262,6 +263,15 @@ fn score<'py>(
             msg += &format!("\n  ... and {} more", report.errors.len() - SHOWN_ERRORS);
         }
         return Err(data_error(&preds.source(), &first.instr_id, msg).into());
+    }
+    if report.items.is_empty() {
+        // Means over nothing are NaN: refuse rather than return them.
+        return Err(data_error(
+            &preds.source(),
+            "",
+            format!("{}: no predictions to score", preds.source()),
+        )
+        .into());
     }
     if report.unpredicted > 0 {
         let note = format!(

@@ -59,7 +59,7 @@ impl PyTokenizer {
     /// Raises FileNotFoundError for a missing file and cosmo.DataError for a
     /// vocabulary without the special tokens or a ``max_len`` under 2.
     #[staticmethod]
-    #[pyo3(signature = (path, max_len = MAX_INSTR_LEN))]
+    #[pyo3(signature = (path, max_len = MAX_INSTR_LEN), text_signature = "(path, max_len=200)")]
     fn from_vocab(py: Python<'_>, path: PathBuf, max_len: usize) -> Result<Self> {
         Self::build(py, path, max_len, "from_vocab")
     }
@@ -70,7 +70,7 @@ impl PyTokenizer {
     /// Raises FileNotFoundError for a missing file and cosmo.DataError for one
     /// that is not a usable ``tokenizer.json``.
     #[staticmethod]
-    #[pyo3(signature = (path, max_len = MAX_INSTR_LEN))]
+    #[pyo3(signature = (path, max_len = MAX_INSTR_LEN), text_signature = "(path, max_len=200)")]
     fn from_file(py: Python<'_>, path: PathBuf, max_len: usize) -> Result<Self> {
         Self::build(py, path, max_len, "from_file")
     }

@@ -238,6 +238,16 @@ class TestBatches:
         env.reset(batch_size=3)
         assert env.instr_ids == ids[:3]
 
+    def test_reset_on_one_id_or_index_and_not_with_a_batch_size(self, env):
+        ids = instr_ids_of(R2R_SUBSET)
+        assert [o["instr_id"] for o in env.reset(ids[4])] == [ids[4]]
+        assert [o["instr_id"] for o in env.reset(6)] == [ids[6]]
+        with pytest.raises(ValueError, match=re.escape("pass episodes or batch_size, not both")):
+            env.reset([ids[0]], batch_size=2)
+
+    def test_task_is_case_insensitive(self):
+        assert len(cosmo.Env(CONNECTIVITY, R2R_SUBSET, task="R2R")) == 204
+
     def test_reset_by_instr_id_and_index(self, env):
         ids = instr_ids_of(R2R_SUBSET)
         obs = env.reset([ids[7], 2, np.int64(5)])
@@ -308,7 +318,7 @@ class TestConstruction:
             cosmo.Env.from_specs(CONNECTIVITY, [good, good])
 
     def test_bad_arguments(self, tmp_path):
-        with pytest.raises(ValueError, match='task "vln"'):
+        with pytest.raises(ValueError, match='got "vln"'):
             cosmo.Env(CONNECTIVITY, R2R_SUBSET, task="vln")
         with pytest.raises(ValueError, match="batch_size 0"):
             cosmo.Env(CONNECTIVITY, R2R_SUBSET, batch_size=0)

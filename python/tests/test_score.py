@@ -210,10 +210,6 @@ class TestScoreSynthetic:
             means = cosmo.score(*r2r_args(world), preds[1:])
         assert means["sr"] == 100.0
 
-    def test_no_predictions_give_no_means(self, world):
-        with pytest.warns(UserWarning):
-            means = cosmo.score(*r2r_args(world), [])
-        assert means == {k: None for k in R2R_KEYS}
 
     def test_reverie_grounding(self, world):
         ann = world["annotations"]["reverie"]["val_unseen"]
@@ -232,6 +228,10 @@ class TestScoreErrors:
     def test_unknown_task(self, world):
         with pytest.raises(ValueError, match=re.escape('task must be "r2r" or "reverie", got "rxr"')):
             cosmo.score("rxr", world["connectivity"], world["annotations"]["r2r"]["val_unseen"], [])
+
+    def test_an_empty_prediction_list_is_refused_not_nan(self, world):
+        with pytest.raises(cosmo.DataError, match=re.escape("<preds list>: no predictions to score")):
+            cosmo.score("r2r", world["connectivity"], world["annotations"]["r2r"]["val_unseen"], [])
 
     def test_reverie_needs_bboxes(self, world):
         msg = 'task "reverie" needs bboxes (a BBox directory or BBoxes.json)'
