@@ -419,7 +419,7 @@ class TestAllScans:
         for scan in scans:
             raw, _ = raw_graph(connectivity, scan)
             included = [v["image_id"] for v in raw if v["included"]]
-            for vp in rng.choice(included, size=min(5, len(included)), replace=False):
+            for vp in included:
                 adj = duet_candidates(sim, scan, vp)
                 for nb, c in adj.items():
                     start = int(rng.integers(36))
@@ -437,4 +437,4 @@ class TestAllScans:
                     sim.makeAction([c["idx"]], [0], [0])
                     assert state.location.viewpointId == nb
                     moves += 1
-        assert moves > 1000
+        assert moves > 40000  # every candidate of every viewpoint
