@@ -24,7 +24,7 @@ use vln::env::{Episode, EpisodeSpec, NavEnv};
 use vln::expert::Action;
 use vln::geometry::Candidate;
 use vln::graph::Connectivity;
-use vln::preds::Prediction;
+use vln::preds::{official_obj_id, Prediction};
 
 use crate::error::{data_error, NotFoundError, Result};
 
@@ -235,10 +235,11 @@ fn official_dict<'py>(py: Python<'py>, p: &Prediction) -> PyResult<Bound<'py, Py
     }
     d.set_item("trajectory", traj)?;
     if let Some(o) = &p.pred_obj_id {
-        // As `vln::preds::write_official` writes it: numeric ids stay numbers.
-        match o.parse::<i64>() {
-            Ok(n) => d.set_item("predObjId", n)?,
-            Err(_) => d.set_item("predObjId", o)?,
+        // As `vln::preds::write_official` writes it: an id that is exactly a
+        // number's decimal form is that number, anything else ("007") text.
+        match official_obj_id(o) {
+            serde_json::Value::Number(n) => d.set_item("predObjId", n.as_i64())?,
+            _ => d.set_item("predObjId", o)?,
         }
     }
     Ok(d)

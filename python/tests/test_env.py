@@ -286,9 +286,9 @@ class TestBatches:
 
     def test_reverie_objects_are_written_as_pred_obj_id(self, env):
         env.reset()
-        env.set_objects(["7", 12, None, "a"])
+        env.set_objects(["7", 12, None, "007"])
         got = [t.get("predObjId") for t in env.trajectories()]
-        assert got == [7, 12, None, "a"]
+        assert got == [7, 12, None, "007"]  # "007" is no number: kept as text
 
 
 class TestConstruction:

@@ -26,7 +26,7 @@ pub struct Args {
     split: String,
     #[arg(long, value_enum, default_value_t = TaskArg::R2r)]
     task: TaskArg,
-    /// Write the trajectories here (official format).
+    /// Write the trajectories here (official format; never one of the inputs).
     #[arg(long)]
     out: Option<PathBuf>,
     #[arg(long, default_value_t = 0)]
@@ -37,10 +37,17 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let task = match a.task {
-        TaskArg::R2r => Task::R2r,
-        TaskArg::Reverie => Task::Reverie,
+    let (task, files_task) = match a.task {
+        TaskArg::R2r => (Task::R2r, vln::annotations::Task::R2r),
+        TaskArg::Reverie => (Task::Reverie, vln::annotations::Task::Reverie),
     };
+    if let Some(out) = &a.out {
+        let ann = vln::annotations::annotation_file(&a.data, files_task, &a.split);
+        let mut inputs: Vec<(&str, &std::path::Path)> = Vec::new();
+        inputs.extend(ann.as_deref().map(|p| ("the --split annotations", p)));
+        inputs.extend(a.vocab.as_deref().map(|p| ("--vocab", p)));
+        crate::outputs::not_an_input("--out", out, &inputs)?;
+    }
     let tok = a
         .vocab
         .as_ref()

@@ -35,7 +35,7 @@ pub struct Args {
     #[arg(long)]
     pub export: Option<PathBuf>,
     /// Measure one thing only (for profilers): text, nav1, nav8 or train8.
-    #[arg(long)]
+    #[arg(long, value_parser = ["text", "nav1", "nav8", "train8"])]
     pub only: Option<String>,
     /// Run bench/torch/compare.py: the PyTorch implementation on the same
     /// weights and inputs, outputs checked to 1e-4, and the ratio table

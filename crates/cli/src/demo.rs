@@ -11,12 +11,17 @@ use crate::curves::draw_run_curves;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Output folder (world, checkpoints, logs, pictures).
-    #[arg(long, default_value = "runs/demo")]
-    pub out: PathBuf,
+    /// Output folder (world, checkpoints, logs, pictures) [default:
+    /// runs/demo, with --quick runs/demo-quick]. Agents' runs already in it
+    /// are refused unless --force.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
     /// A tiny world and a few steps (under a minute): a smoke test.
     #[arg(long)]
     pub quick: bool,
+    /// Delete the agents' earlier runs in the output folder and start over.
+    #[arg(long)]
+    pub force: bool,
     /// No progress output on stderr.
     #[arg(long)]
     pub quiet: bool,
@@ -27,11 +32,17 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
+    let default = if a.quick {
+        "runs/demo-quick"
+    } else {
+        "runs/demo"
+    };
     let rep = run_demo(&DemoOptions {
-        out_dir: a.out.clone(),
+        out_dir: a.out.unwrap_or_else(|| PathBuf::from(default)),
         quick: a.quick,
         quiet: a.quiet,
         sequential: a.sequential,
+        force: a.force,
     })?;
     let mut pictures = Vec::new();
     for agent in [&rep.cosmo, &rep.duet] {

@@ -9,6 +9,10 @@ use cosmo::train::runconfig::RunConfig;
 
 #[derive(clap::Args)]
 pub struct Args {
+    /// The run preset the checkpoint was trained with. Synthetic data: the
+    /// run folder's world is used, and a preset whose [data.synth] differs
+    /// from that world's synth.json is refused (never regenerated), so the
+    /// scores are always on the world the run was trained on.
     #[arg(long)]
     pub config: PathBuf,
     /// Checkpoint base path, e.g. runs/demo/demo_cosmo/best (or its .json).
@@ -16,7 +20,8 @@ pub struct Args {
     pub checkpoint: PathBuf,
     #[arg(long, default_value = "val_unseen")]
     pub split: String,
-    /// Write the predictions here in the official leaderboard format.
+    /// Write the predictions here in the official leaderboard format (never
+    /// the config or the checkpoint's files).
     #[arg(long)]
     pub submit: Option<PathBuf>,
     /// Also evaluate with every episode given another episode's instruction
@@ -27,6 +32,19 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
+    if let Some(out) = &a.submit {
+        let (manifest, weights, optim) = cosmo::train::checkpoint::paths(&a.checkpoint);
+        crate::outputs::not_an_input(
+            "--submit",
+            out,
+            &[
+                ("--config", &a.config),
+                ("--checkpoint", &manifest),
+                ("--checkpoint", &weights),
+                ("--checkpoint", &optim),
+            ],
+        )?;
+    }
     let cfg = RunConfig::from_toml_file(&a.config)?;
     let (cfg, mut data) = prepare(&cfg).map_err(|e| e.in_file(&a.config))?;
     let r = eval_checkpoint(&cfg, &data, &a.checkpoint, &a.split)?;

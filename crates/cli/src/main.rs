@@ -16,6 +16,7 @@ mod curves;
 mod demo;
 mod eval;
 mod info;
+mod outputs;
 mod pretrain;
 mod train;
 
@@ -50,7 +51,7 @@ enum Command {
     Data(data::Args),
     /// The main job: synthetic world, DAgger fine-tuning, COSMO vs DUET vs baselines on unseen houses.
     Demo(demo::Args),
-    /// Pretraining + DAgger fine-tuning from a run preset (TOML), with --resume.
+    /// Pretraining + DAgger fine-tuning from a run preset (TOML); a used run folder needs --resume or --force.
     Train(train::Args),
     /// The pretraining phase alone (MLM, SAP).
     Pretrain(pretrain::Args),
@@ -77,5 +78,14 @@ fn main() -> anyhow::Result<()> {
         Command::Pretrain(a) => pretrain::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Bench(a) => bench::run(a),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn cli_is_well_formed() {
+        use clap::CommandFactory;
+        super::Cli::command().debug_assert();
     }
 }

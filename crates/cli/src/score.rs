@@ -33,10 +33,11 @@ pub struct Args {
     /// Predictions, official or DUET format.
     #[arg(long)]
     preds: PathBuf,
-    /// Write per-item metrics (fractions) as JSON lines here.
+    /// Write per-item metrics (fractions) as JSON lines here (never one of the inputs).
     #[arg(long)]
     per_item: Option<PathBuf>,
-    /// Also write the predictions in the official submission format here.
+    /// Also write the predictions in the official submission format here
+    /// (never one of the inputs).
     #[arg(long)]
     export: Option<PathBuf>,
     /// Print the means as one JSON object (the default output is a table).
@@ -45,22 +46,34 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut inputs = vec![
+        ("--preds", args.preds.as_path()),
+        ("--annotations", args.annotations.as_path()),
+    ];
+    inputs.extend(args.bboxes.as_deref().map(|b| ("--bboxes", b)));
+    if let Some(out) = &args.per_item {
+        crate::outputs::not_an_input("--per-item", out, &inputs)?;
+    }
+    if let Some(out) = &args.export {
+        inputs.extend(args.per_item.as_deref().map(|p| ("--per-item", p)));
+        crate::outputs::not_an_input("--export", out, &inputs)?;
+    }
     let task = match args.task {
         TaskArg::R2r => Task::R2r,
         TaskArg::Reverie => Task::Reverie,
     };
+    if matches!((task, &args.bboxes), (Task::Reverie, None)) {
+        bail!("--task reverie needs --bboxes (BBox directory or BBoxes.json)")
+    }
     let conn = Connectivity::new(&args.connectivity)?;
     let gt = GroundTruth::load(task, &args.annotations)?;
     let preds = read_predictions(&args.preds)?;
     let obj2vps = match (task, &args.bboxes) {
-        (Task::Reverie, None) => {
-            bail!("--task reverie needs --bboxes (BBox directory or BBoxes.json)")
-        }
         (Task::Reverie, Some(b)) => {
             let scans: HashSet<String> = gt.items.values().map(|g| g.scan.clone()).collect();
             Some(Obj2Vps::load(b, Some(&scans))?)
         }
-        (Task::R2r, _) => None,
+        _ => None,
     };
     let report = score_predictions(&gt, &conn, obj2vps.as_ref(), &preds)?;
     if let Some(out) = &args.per_item {

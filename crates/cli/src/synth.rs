@@ -1,7 +1,10 @@
 //! `cosmo synth`: writes a synthetic dataset folder (and compares its
 //! statistics with the real R2R/REVERIE files).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+use anyhow::bail;
+use vln::graph::Connectivity;
 
 use vln::synth::stats::{dataset_stats, table, DataPaths};
 use vln::synth::{generate, write::write_world, SynthConfig};
@@ -9,9 +12,13 @@ use vln::tokenizer::InstrTokenizer;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Output dataset folder.
+    /// Output dataset folder; one that holds anything is refused without --force.
     #[arg(long)]
     out: PathBuf,
+    /// Write into a non-empty --out folder (same-named files are replaced,
+    /// the others are left as they are).
+    #[arg(long)]
+    force: bool,
     #[arg(long, default_value_t = 60)]
     houses: usize,
     #[arg(long, default_value_t = 0)]
@@ -39,7 +46,24 @@ pub struct Args {
     real: PathBuf,
 }
 
+/// Refuses an existing file, or a folder with anything in it unless `force`
+/// (the rule and wording of the Python `cosmo.synth`).
+fn check_out(out: &Path, force: bool) -> anyhow::Result<()> {
+    if out.exists() && !out.is_dir() {
+        bail!("{}: exists and is not a folder", out.display());
+    }
+    let used = std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some());
+    if used && !force {
+        bail!(
+            "{}: folder is not empty; pass --force to write into it",
+            out.display()
+        );
+    }
+    Ok(())
+}
+
 pub fn run(a: Args) -> anyhow::Result<()> {
+    check_out(&a.out, a.force)?;
     let cfg = SynthConfig {
         seed: a.seed,
         houses: a.houses,
@@ -72,6 +96,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     );
     if a.stats {
         let mine = dataset_stats(&DataPaths::folder(&a.out))?;
+        let held = Connectivity::new(a.out.join("connectivity"))?
+            .scans()?
+            .len();
+        if held != s.scans {
+            eprintln!(
+                "note: {} holds {held} scans, {} of them written now (--force kept an earlier world's files); the statistics count them all",
+                a.out.join("connectivity").display(),
+                s.scans
+            );
+        }
         if a.real.join("matterport").is_dir() {
             let real = dataset_stats(&DataPaths::shared(&a.real))?;
             print!("{}", table(&[("synthetic", &mine), ("real", &real)]));

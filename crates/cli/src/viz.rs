@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context;
 use vln::preds::read_predictions;
 use vln_viz::{find_prediction, save_map, Sources};
 
@@ -23,12 +24,18 @@ pub struct Args {
     /// The episode to draw, e.g. 4332_0.
     #[arg(long)]
     instr_id: String,
-    /// Output picture; .png or .svg.
+    /// Output picture; .png or .svg (never one of the inputs).
     #[arg(long)]
     out: PathBuf,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut inputs = vec![
+        ("--preds", args.preds.as_path()),
+        ("--annotations", args.annotations.as_path()),
+    ];
+    inputs.extend(args.bboxes.as_deref().map(|b| ("--bboxes", b)));
+    crate::outputs::not_an_input("--out", &args.out, &inputs)?;
     let src = Sources::load(
         &args.connectivity,
         &args.annotations,
@@ -36,7 +43,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     )?;
     let preds = read_predictions(&args.preds)?;
     let pred = find_prediction(&args.preds, &preds, &args.instr_id)?;
-    let ep = src.episode(pred)?;
+    let ep = src
+        .episode(pred)
+        .with_context(|| format!("drawing {} of {}", args.instr_id, args.preds.display()))?;
     save_map(&ep.scene, &args.out)?;
     let outcome = if ep.scene.success == Some(true) {
         "success"

@@ -4,6 +4,7 @@
 
 use std::path::Path;
 
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::blocks::ssm::SsmConfig;
@@ -145,8 +146,9 @@ impl NavModelConfig {
     }
 
     /// Reads a TOML model config: optional `preset` (default "cosmo") and any
-    /// field of [`NavModelConfig`] overriding it; either at top level or in a
-    /// `[model]` table.
+    /// field of [`NavModelConfig`] overriding it; either all at top level or
+    /// all in a `[model]` table. Every key is range-checked ([`Self::check`]);
+    /// errors name the key as `model.<field>`.
     pub fn from_toml_file(path: &Path) -> Result<Self, CosmoError> {
         let file = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| CosmoError::Load {
@@ -162,16 +164,39 @@ impl NavModelConfig {
             key: key.to_string(),
             detail,
         };
-        let root: toml::Table = toml::from_str(text).map_err(|e| err("", e.to_string()))?;
-        let mut table = match root.get("model") {
-            Some(toml::Value::Table(t)) => t.clone(),
-            Some(_) => return Err(err("model", "expected a table".into())),
+        let mut root: toml::Table = toml::from_str(text).map_err(|e| err("", e.to_string()))?;
+        let table = match root.remove("model") {
             None => root,
+            Some(toml::Value::Table(t)) => {
+                if let Some(k) = root.keys().next() {
+                    return Err(err(
+                        k,
+                        "unknown key: this file keeps its model keys in [model], so nothing may stand beside it".into(),
+                    ));
+                }
+                t
+            }
+            Some(_) => return Err(err("model", "expected a table".into())),
+        };
+        Self::from_table(table, file)
+    }
+
+    /// The model of a `[model]` table (a model file's or a run config's):
+    /// `preset` plus overrides, range-checked.
+    pub fn from_table(mut table: toml::Table, file: &str) -> Result<Self, CosmoError> {
+        let err = |key: &str, detail: String| CosmoError::Config {
+            file: file.to_string(),
+            key: if key.is_empty() {
+                "model".to_string()
+            } else {
+                format!("model.{key}")
+            },
+            detail,
         };
         let preset = match table.remove("preset") {
             None => "cosmo".to_string(),
             Some(toml::Value::String(s)) => s,
-            Some(_) => return Err(err("preset", "expected a string".into())),
+            Some(v) => return Err(err("preset", format!("{v}: expected a string"))),
         };
         let base = Self::preset(&preset).ok_or_else(|| {
             err(
@@ -179,40 +204,50 @@ impl NavModelConfig {
                 format!("unknown preset `{preset}` (expected cosmo, duet or tiny)"),
             )
         })?;
-        let mut merged = toml::Table::try_from(&base).map_err(|e| err("", e.to_string()))?;
-        for (k, v) in table {
-            if !merged.contains_key(&k) {
-                return Err(err(&k, "unknown model key".into()));
-            }
-            merged.insert(k, v);
-        }
-        let cfg: Self = toml::Value::Table(merged)
-            .try_into()
-            .map_err(|e: toml::de::Error| err("", e.to_string()))?;
+        let base = toml::Table::try_from(&base).map_err(|e| err("", e.to_string()))?;
+        let cfg: Self = parse_table(&base, &table).map_err(|(k, d)| err(&k, d))?;
         cfg.check().map_err(|(k, d)| err(k, d))?;
         Ok(cfg)
     }
 
-    /// Structural checks: (key, what was expected).
+    /// Every key against its allowed range: Err((field, "`value` is outside
+    /// `range`" or what else was expected)). The upper bounds sit far above
+    /// any published model; they catch typos before anything is allocated.
     pub fn check(&self) -> Result<(), (&'static str, String)> {
-        if self.hidden == 0 || self.heads == 0 || self.hidden % self.heads != 0 {
+        let d = self.hidden;
+        for (key, v, lo, hi) in [
+            ("hidden", d, 1, 16_384),
+            ("heads", self.heads, 1, d.max(1)),
+            ("ffn", self.ffn, 1, 65_536),
+            ("vocab", self.vocab, 1, 1 << 20),
+            ("max_positions", self.max_positions, 1, 65_536),
+            ("type_vocab", self.type_vocab, 1, 64),
+            ("text_layers", self.text_layers, 1, 128),
+            ("feat_dim", self.feat_dim, 1, 65_536),
+            ("node_layers", self.node_layers, 1, 128),
+            ("ssm_expand", self.ssm_expand, 1, 64),
+            ("ssm_state", self.ssm_state, 1, 4_096),
+            ("dt_rank", self.dt_rank, 0, d),
+            ("conv_width", self.conv_width, 1, 256),
+            ("max_steps", self.max_steps, 1, 1 << 20),
+            ("global_stages", self.global_stages.len(), 1, 64),
+            ("local_stages", self.local_stages.len(), 1, 64),
+        ] {
+            let unit = if key.ends_with("_stages") {
+                " stages"
+            } else {
+                ""
+            };
+            int_in(v as u64, lo as u64, hi as u64, unit).map_err(|e| (key, e))?;
+        }
+        if d % self.heads != 0 {
             return Err((
                 "heads",
-                format!(
-                    "hidden {} must be a positive multiple of heads {}",
-                    self.hidden, self.heads
-                ),
+                format!("{}: expected a divisor of hidden = {d}", self.heads),
             ));
         }
-        if self.conv_width == 0 {
-            return Err(("conv_width", "expected at least 1".into()));
-        }
-        if self.global_stages.is_empty() || self.local_stages.is_empty() {
-            return Err((
-                "global_stages",
-                "each branch needs at least one stage".into(),
-            ));
-        }
+        float_in(self.dropout, Bound::Closed(0.0), Bound::Open(1.0)).map_err(|e| ("dropout", e))?;
+        float_in(self.ln_eps, Bound::Open(0.0), Bound::Closed(1.0)).map_err(|e| ("ln_eps", e))?;
         Ok(())
     }
 
@@ -236,5 +271,83 @@ impl NavModelConfig {
             dropout: self.dropout,
             stages: stages.to_vec(),
         }
+    }
+}
+
+/// Deserializes `base` overridden by `user` (a TOML table's keys); on failure
+/// names the `user` key at fault (unknown, or of the wrong type) with serde's
+/// message, or "" when no single key is.
+pub(crate) fn parse_table<T: DeserializeOwned>(
+    base: &toml::Table,
+    user: &toml::Table,
+) -> Result<T, (String, String)> {
+    fn merged<'a, T: DeserializeOwned>(
+        base: &toml::Table,
+        keys: impl Iterator<Item = (&'a String, &'a toml::Value)>,
+    ) -> Result<T, toml::de::Error> {
+        let mut t = base.clone();
+        t.extend(keys.map(|(k, v)| (k.clone(), v.clone())));
+        toml::Value::Table(t).try_into()
+    }
+    merged(base, user.iter()).map_err(|e| {
+        let key = user
+            .iter()
+            .find(|kv| merged::<T>(base, std::iter::once(*kv)).is_err())
+            .map_or(String::new(), |(k, _)| k.clone());
+        (key, e.message().to_string())
+    })
+}
+
+/// `v` in `[lo, hi]`, else "`v`[unit] is outside [lo, hi]".
+pub(crate) fn int_in(v: u64, lo: u64, hi: u64, unit: &str) -> Result<(), String> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(format!("{v}{unit} is outside [{lo}, {hi}]"))
+    }
+}
+
+/// One end of an allowed interval of floats (`Open(f64::INFINITY)`: unbounded).
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Bound {
+    Closed(f64),
+    Open(f64),
+}
+
+/// `v` within `lo`..`hi`, else "`v` is outside [0, 1)" (NaN is never within).
+pub(crate) fn float_in(v: f64, lo: Bound, hi: Bound) -> Result<(), String> {
+    let above = match lo {
+        Bound::Closed(l) => v >= l,
+        Bound::Open(l) => v > l,
+    };
+    let below = match hi {
+        Bound::Closed(h) => v <= h,
+        Bound::Open(h) => v < h,
+    };
+    if above && below {
+        return Ok(());
+    }
+    let (l, lb) = match lo {
+        Bound::Closed(l) => (l, '['),
+        Bound::Open(l) => (l, '('),
+    };
+    let (h, hb) = match hi {
+        Bound::Closed(h) => (h, ']'),
+        Bound::Open(h) => (h, ')'),
+    };
+    Err(format!(
+        "{} is outside {lb}{}, {}{hb}",
+        num(v),
+        num(l),
+        num(h)
+    ))
+}
+
+/// A float as a person writes it: `1.5`, `2`, `1e-12`, `inf`, `NaN`.
+fn num(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e15).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        v.to_string()
     }
 }

@@ -18,6 +18,8 @@ pub mod par;
 pub mod probe;
 pub mod scan;
 pub mod simd;
+#[cfg(test)]
+mod testutil;
 pub mod text;
 pub mod train;
 pub use burn;

@@ -38,9 +38,10 @@ fn filler(n: usize, seed: u64) -> Vec<f32> {
         .collect()
 }
 
-/// The probe's text: [CLS] 38 wordpieces [SEP].
+/// The probe's text: [CLS] 38 wordpieces [SEP] (shorter for a model whose
+/// `max_positions` is below 40, such as the tiny preset).
 pub fn probe_text(cfg: &NavModelConfig) -> TextBatch {
-    let l = PROBE_TEXT_TOKENS;
+    let l = PROBE_TEXT_TOKENS.min(cfg.max_positions);
     let vocab = cfg.vocab as i64;
     let ids = (0..l as i64)
         .map(|i| {

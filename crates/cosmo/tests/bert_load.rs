@@ -7,6 +7,9 @@ use std::path::PathBuf;
 use burn::prelude::*;
 use cosmo::text::TextEncoderConfig;
 
+mod common;
+use common::max_abs_diff;
+
 const V: usize = 50;
 const D: usize = 16;
 const H: usize = 2;
@@ -374,13 +377,12 @@ fn loaded_bert_matches_naive_reference() {
         .into_data()
         .try_to_vec::<f32>()
         .unwrap();
-    let mut max_err = 0f32;
+    let (mut got, mut want) = (Vec::new(), Vec::new());
     for r in 0..2 {
-        let want = reference(&tensors, &ids[r * 7..r * 7 + valid[r]], valid[r]);
-        for i in 0..valid[r] * D {
-            max_err = max_err.max((out[r * 7 * D + i] - want[i]).abs());
-        }
+        want.extend(reference(&tensors, &ids[r * 7..r * 7 + valid[r]], valid[r]));
+        got.extend_from_slice(&out[r * 7 * D..(r * 7 + valid[r]) * D]);
     }
+    let max_err = max_abs_diff(&got, &want);
     assert!(max_err < 1e-5, "max |burn - reference| = {max_err}");
 }
 

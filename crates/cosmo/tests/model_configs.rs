@@ -108,3 +108,119 @@ fn bad_configs_name_file_and_key() {
         .to_string();
     assert!(e.contains("w.toml") && e.contains("heads"), "{e}");
 }
+
+/// The whole error of reading `text` as model file `m.toml`.
+fn model_err(text: &str) -> String {
+    NavModelConfig::from_toml_str(text, "m.toml")
+        .err()
+        .unwrap_or_else(|| panic!("accepted: {text}"))
+        .to_string()
+}
+
+#[test]
+fn counts_outside_their_range_are_refused() {
+    for (text, want) in [
+        (
+            "max_steps = 0",
+            "m.toml: key `model.max_steps`: 0 is outside [1, 1048576]",
+        ),
+        (
+            "[model]\nheads = 0",
+            "m.toml: key `model.heads`: 0 is outside [1, 312]",
+        ),
+        (
+            "vocab = 100000000",
+            "m.toml: key `model.vocab`: 100000000 is outside [1, 1048576]",
+        ),
+        (
+            "preset = \"tiny\"\nffn = 0",
+            "m.toml: key `model.ffn`: 0 is outside [1, 65536]",
+        ),
+        (
+            "feat_dim = 1000000",
+            "m.toml: key `model.feat_dim`: 1000000 is outside [1, 65536]",
+        ),
+        (
+            "ssm_state = 0",
+            "m.toml: key `model.ssm_state`: 0 is outside [1, 4096]",
+        ),
+        (
+            "preset = \"tiny\"\ndt_rank = 17",
+            "m.toml: key `model.dt_rank`: 17 is outside [0, 16]",
+        ),
+        (
+            "local_stages = []",
+            "m.toml: key `model.local_stages`: 0 stages is outside [1, 64]",
+        ),
+    ] {
+        assert_eq!(model_err(text), want, "{text}");
+    }
+}
+
+#[test]
+fn fractions_outside_their_interval_are_refused() {
+    for (text, want) in [
+        (
+            "dropout = 1.5",
+            "m.toml: key `model.dropout`: 1.5 is outside [0, 1)",
+        ),
+        (
+            "dropout = 1.0",
+            "m.toml: key `model.dropout`: 1 is outside [0, 1)",
+        ),
+        (
+            "dropout = -0.1",
+            "m.toml: key `model.dropout`: -0.1 is outside [0, 1)",
+        ),
+        (
+            "ln_eps = nan",
+            "m.toml: key `model.ln_eps`: NaN is outside (0, 1]",
+        ),
+        (
+            "ln_eps = 0.0",
+            "m.toml: key `model.ln_eps`: 0 is outside (0, 1]",
+        ),
+    ] {
+        assert_eq!(model_err(text), want, "{text}");
+    }
+}
+
+#[test]
+fn heads_must_divide_hidden() {
+    assert_eq!(
+        model_err("preset = \"tiny\"\nheads = 5"),
+        "m.toml: key `model.heads`: 5: expected a divisor of hidden = 16"
+    );
+}
+
+#[test]
+fn values_of_the_wrong_type_name_their_key() {
+    assert_eq!(
+        model_err("heads = -1"),
+        "m.toml: key `model.heads`: invalid value: integer `-1`, expected usize"
+    );
+    assert_eq!(
+        model_err("og_head = \"yes\""),
+        "m.toml: key `model.og_head`: invalid type: string \"yes\", expected a boolean"
+    );
+    assert_eq!(
+        model_err("preset = 3"),
+        "m.toml: key `model.preset`: 3: expected a string"
+    );
+}
+
+#[test]
+fn unknown_model_keys_are_refused_wherever_they_stand() {
+    let e = model_err("[model]\nhidden = 64\nheds = 4");
+    assert!(
+        e.starts_with(
+            "m.toml: key `model.heds`: unknown field `heds`, expected one of `hidden`, `heads`,"
+        ),
+        "{e}"
+    );
+    // Keys beside a [model] table would be ignored: refused instead.
+    assert_eq!(
+        model_err("hidden = 64\n[model]\nheads = 4"),
+        "m.toml: key `hidden`: unknown key: this file keeps its model keys in [model], so nothing may stand beside it"
+    );
+}

@@ -13,6 +13,9 @@ use cosmo::node::NodeEncoderConfig;
 use cosmo::probe::toy_episode;
 use cosmo::text::TextEncoderConfig;
 
+mod common;
+use common::max_abs_diff;
+
 const D: usize = 16;
 const TOL: f32 = 2e-5;
 
@@ -22,14 +25,6 @@ fn dev() -> Device {
 
 fn vals<const N: usize>(t: Tensor<N>) -> Vec<f32> {
     t.into_data().try_to_vec::<f32>().unwrap()
-}
-
-fn max_diff(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 fn mask(lens: &[usize], s: usize) -> Tensor<2, Bool> {
@@ -67,13 +62,12 @@ fn batch_vs_rows(
         0,
     );
     let out = f(padded, &mask(&lens, s));
-    let mut worst = 0f32;
+    let (mut alone, mut batched) = (Vec::new(), Vec::new());
     for (i, (r, n)) in rows.into_iter().zip(lens).enumerate() {
-        let alone = vals(f(r, &mask(&[n], n)));
-        let batched = vals(out.clone().narrow(0, i, 1).narrow(1, 0, n));
-        worst = worst.max(max_diff(&alone, &batched));
+        alone.extend(vals(f(r, &mask(&[n], n))));
+        batched.extend(vals(out.clone().narrow(0, i, 1).narrow(1, 0, n)));
     }
-    worst
+    max_abs_diff(&alone, &batched)
 }
 
 fn ssm() -> SsmConfig {
@@ -102,11 +96,11 @@ fn text_encoder_ignores_padding() {
     ids.extend(&b);
     ids.extend([5, 6, 7, 8, 9]);
     let both = run(ids, &[5, 3], 8);
-    let d1 = max_diff(
+    let d1 = max_abs_diff(
         &vals(run(a, &[5], 5)),
         &vals(both.clone().narrow(0, 0, 1).narrow(1, 0, 5)),
     );
-    let d2 = max_diff(
+    let d2 = max_abs_diff(
         &vals(run(b, &[3], 3)),
         &vals(both.narrow(0, 1, 1).narrow(1, 0, 3)),
     );
@@ -129,7 +123,7 @@ fn node_encoder_ignores_padding() {
     let pooled = vals(enc.forward(padded, &mask(&[4, 2], 6)).1);
     for (i, n) in [4usize, 2].iter().enumerate() {
         let alone = vals(enc.forward(rows[i].clone(), &mask(&[*n], *n)).1);
-        assert!(max_diff(&alone, &pooled[i * D..(i + 1) * D]) < TOL);
+        assert!(max_abs_diff(&alone, &pooled[i * D..(i + 1) * D]) < TOL);
     }
 }
 
@@ -159,7 +153,7 @@ fn rss_matches_explicit_flip_definition() {
         rss.norm
             .forward(x + rss.out_proj.forward(y * activation::silu(z))),
     );
-    assert!(max_diff(&got, &want) < TOL);
+    assert!(max_abs_diff(&got, &want) < TOL);
 }
 
 #[test]
@@ -179,7 +173,7 @@ fn mamba_variants_ignore_padding() {
         with_garbage(t, 3),
         &mask(&[4], 7),
     ));
-    assert!(max_diff(&alone, &padded[..3 * D]) < TOL);
+    assert!(max_abs_diff(&alone, &padded[..3 * D]) < TOL);
 }
 
 #[test]
@@ -188,16 +182,16 @@ fn cs3_ignores_text_and_token_padding() {
     let (x, t) = (rand([1, 4, D]), rand([1, 6, D]));
     let text = cs3.encode_text(t.clone(), &mask(&[6], 6));
     let text_padded = cs3.encode_text(with_garbage(t.clone(), 5), &mask(&[6], 11));
-    assert!(max_diff(&vals(text.h.clone()), &vals(text_padded.h.clone())) < TOL);
+    assert!(max_abs_diff(&vals(text.h.clone()), &vals(text_padded.h.clone())) < TOL);
     assert!(
-        max_diff(
+        max_abs_diff(
             &vals(text.u_last.clone()),
             &vals(text_padded.u_last.clone())
         ) < TOL
     );
     let alone = vals(cs3.forward(x.clone(), &text));
     let padded = vals(cs3.forward(with_garbage(x.clone(), 3), &text_padded));
-    assert!(max_diff(&alone, &padded[..4 * D]) < TOL);
+    assert!(max_abs_diff(&alone, &padded[..4 * D]) < TOL);
 
     // Definition: the scan's last output over [y | flip y] equals C.h_T + D u_T.
     let m = 6;
@@ -214,7 +208,7 @@ fn cs3_ignores_text_and_token_padding() {
     let last = y.narrow(1, 2 * m - 1, 1);
     let gate = activation::silu(cs3.in_proj_x.forward(x.clone()));
     let want = vals(cs3.norm.forward(x + cs3.out_proj.forward(gate * last)));
-    assert!(max_diff(&alone, &want) < TOL);
+    assert!(max_abs_diff(&alone, &want) < TOL);
 }
 
 #[test]
@@ -271,9 +265,9 @@ fn branches_and_whole_step_ignore_padding() {
             .enumerate()
         {
             let (g, v) = (mm.tokens, pp.tokens);
-            let df = max_diff(&alone.0, &fused[r * 8..r * 8 + g]);
-            let dl = max_diff(&alone.1, &local[r * 12..r * 12 + v + 1]);
-            let dobj = max_diff(&alone.2, &objects[r * 11..r * 11 + v]);
+            let df = max_abs_diff(&alone.0, &fused[r * 8..r * 8 + g]);
+            let dl = max_abs_diff(&alone.1, &local[r * 12..r * 12 + v + 1]);
+            let dobj = max_abs_diff(&alone.2, &objects[r * 11..r * 11 + v]);
             assert!(
                 df < 1e-4 && dl < 1e-4 && dobj < 1e-4,
                 "step {k} row {r}: fused {df}, local {dl}, objects {dobj}"

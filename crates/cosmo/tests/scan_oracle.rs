@@ -6,6 +6,9 @@ use burn::prelude::*;
 use burn::tensor::Gradients;
 use cosmo::scan::{self, naive};
 
+mod common;
+use common::max_abs_diff;
+
 /// Deterministic inputs: a small LCG, so failures reproduce.
 struct Rng(u64);
 impl Rng {
@@ -149,14 +152,11 @@ fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().convert::<f32>().try_to_vec::<f32>().unwrap()
 }
 
-/// max |got - want| / max |want| (1 if want is all zero).
+/// max |got - want| / max |want| (NaN if either holds a NaN).
 fn rel_err(got: &[f32], want: &[f32]) -> f32 {
-    assert_eq!(got.len(), want.len(), "length mismatch");
+    // A NaN in `want` is dropped here but makes the difference NaN.
     let scale = want.iter().fold(0f32, |m, x| m.max(x.abs())).max(1e-30);
-    got.iter()
-        .zip(want)
-        .fold(0f32, |m, (g, w)| m.max((g - w).abs()))
-        / scale
+    max_abs_diff(got, want) / scale
 }
 
 /// Batch item 1 is padded at the end, item 2 at the start and in the middle

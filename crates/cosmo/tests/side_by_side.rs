@@ -11,6 +11,9 @@ use cosmo::model::{EpisodeState, NavModel};
 use cosmo::par::Par;
 use cosmo::probe::toy_episode;
 
+mod common;
+use common::max_abs_diff;
+
 fn vals<const D: usize>(t: &Tensor<D>) -> Vec<f32> {
     t.clone().into_data().try_to_vec::<f32>().unwrap()
 }
@@ -126,11 +129,7 @@ fn text_batch_split_over_threads_equals_one_pass() {
     let (one, two) = (encode(1), encode(2));
     assert_eq!(one.len(), two.len());
     for (a, b) in one.iter().zip(&two) {
-        let diff = a
-            .iter()
-            .zip(b)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0f32, f32::max);
+        let diff = max_abs_diff(a, b);
         assert!(diff <= 1e-6, "text parts differ by {diff}");
     }
 }

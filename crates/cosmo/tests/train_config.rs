@@ -1,8 +1,15 @@
 //! Run presets, the schedule and the data order against hand-computed values.
 
+use cosmo::burn::prelude::Device;
+use cosmo::config::NavModelConfig;
+use cosmo::train::checkpoint;
 use cosmo::train::rng::DataOrder;
 use cosmo::train::runconfig::{OptimSection, RunConfig};
 use cosmo::train::schedule::lr_at;
+use serde_json::{json, Value};
+
+mod common;
+use common::Tmp;
 
 #[test]
 fn shipped_presets_parse() {
@@ -102,4 +109,313 @@ fn data_order_is_a_function_of_the_step() {
     // Asking for step 3 directly (as a resumed run does) gives the same batch.
     assert_eq!(b.batch(3, 4), seq[12..16].to_vec());
     assert_ne!(seq[..10], seq[10..20], "epochs are reshuffled");
+}
+
+/// The whole error of reading `text` as run config `r.toml`.
+fn run_err(text: &str) -> String {
+    RunConfig::from_toml_str(text, "r.toml")
+        .err()
+        .unwrap_or_else(|| panic!("accepted: {text}"))
+        .to_string()
+}
+
+#[test]
+fn run_counts_outside_their_range_are_refused() {
+    for (text, want) in [
+        (
+            "[finetune]\nmax_actions = 0",
+            "r.toml: key `finetune.max_actions`: 0 is outside [1, 1000]",
+        ),
+        (
+            "[pretrain]\nbatch = 0",
+            "r.toml: key `pretrain.batch`: 0 is outside [1, 65536]",
+        ),
+        (
+            "[data]\nmax_instr_len = 600",
+            "r.toml: key `data.max_instr_len`: 600 is outside [3, 512] (at least [CLS] word [SEP], at most model.max_positions)",
+        ),
+        (
+            "[data]\nsource = \"files\"\ndir = \"d\"\nfeature_dim = 0",
+            "r.toml: key `data.feature_dim`: 0 is outside [1, 768]",
+        ),
+        (
+            "[data.synth]\ntrain_paths = 0",
+            "r.toml: key `data.synth.train_paths`: 0 is outside [1, 100000]",
+        ),
+        (
+            "[data.synth]\ninstructions_per_path = 0",
+            "r.toml: key `data.synth.instructions_per_path`: 0 is outside [1, 100]",
+        ),
+        (
+            "[model]\nmax_steps = 0",
+            "r.toml: key `model.max_steps`: 0 is outside [1, 1048576]",
+        ),
+        (
+            "[model]\nheads = 0",
+            "r.toml: key `model.heads`: 0 is outside [1, 312]",
+        ),
+        (
+            "[run]\nout_dir = \"\"",
+            "r.toml: key `run.out_dir`: \"\": expected a folder path",
+        ),
+    ] {
+        assert_eq!(run_err(text), want, "{text}");
+    }
+}
+
+#[test]
+fn run_rates_and_weights_outside_their_interval_are_refused() {
+    let optim = |phase: &str, o: &str| format!("[{phase}]\noptim = {{ {o} }}");
+    for (text, want) in [
+        (
+            optim(
+                "finetune",
+                "lr = 0.0, warmup = 0, weight_decay = 0.01, grad_clip = 40.0",
+            ),
+            "r.toml: key `finetune.optim.lr`: 0 is outside (0, 1]",
+        ),
+        (
+            optim(
+                "pretrain",
+                "lr = 5.0, warmup = 0, weight_decay = 0.01, grad_clip = 40.0",
+            ),
+            "r.toml: key `pretrain.optim.lr`: 5 is outside (0, 1]",
+        ),
+        (
+            optim(
+                "pretrain",
+                "lr = 1e-4, warmup = 0, weight_decay = nan, grad_clip = 40.0",
+            ),
+            "r.toml: key `pretrain.optim.weight_decay`: NaN is outside [0, 1]",
+        ),
+        (
+            optim(
+                "finetune",
+                "lr = 1e-4, warmup = 0, weight_decay = 0.0, grad_clip = -1.0",
+            ),
+            "r.toml: key `finetune.optim.grad_clip`: -1 is outside [0, inf)",
+        ),
+        (
+            "[pretrain]\nmlm = -1.0".into(),
+            "r.toml: key `pretrain.mlm`: -1 is outside [0, inf)",
+        ),
+        (
+            "[finetune]\nog_weight = inf".into(),
+            "r.toml: key `finetune.og_weight`: inf is outside [0, inf)",
+        ),
+        (
+            "[data.synth]\nunseen_fraction = 1.0".into(),
+            "r.toml: key `data.synth.unseen_fraction`: 1 is outside [0, 1)",
+        ),
+        (
+            "[model]\ndropout = 1.5".into(),
+            "r.toml: key `model.dropout`: 1.5 is outside [0, 1)",
+        ),
+    ] {
+        assert_eq!(run_err(&text), want, "{text}");
+    }
+}
+
+#[test]
+fn eval_splits_are_splits_with_ground_truth() {
+    let allowed = r#"["val_seen", "val_unseen", "train"]"#;
+    for (splits, want) in [
+        (
+            r#"["test"]"#,
+            format!("r.toml: key `finetune.eval_splits`: unknown split `test` (expected one of {allowed}: splits with ground truth)"),
+        ),
+        (
+            "[]",
+            format!("r.toml: key `finetune.eval_splits`: []: expected at least one of {allowed} (the first selects best.*)"),
+        ),
+        (
+            r#"["val_seen", "val_seen"]"#,
+            "r.toml: key `finetune.eval_splits`: `val_seen` is listed twice".into(),
+        ),
+    ] {
+        assert_eq!(
+            run_err(&format!("[finetune]\neval_splits = {splits}")),
+            want
+        );
+    }
+}
+
+#[test]
+fn synthetic_worlds_without_training_or_validation_episodes_are_refused() {
+    assert_eq!(
+        run_err("[data.synth]\nhouses = 4\nunseen_fraction = 0.4"),
+        "r.toml: key `data.synth.unseen_fraction`: 0.4 holds out 2 + 2 of the 4 houses for val_unseen and test, leaving none for training"
+    );
+    assert_eq!(
+        run_err("[data.synth]\nval_seen_paths = 0\n[finetune]\neval_splits = [\"val_seen\"]"),
+        "r.toml: key `finetune.eval_splits`: the synthetic world's val_seen split would be empty: data.synth.val_seen_paths = 0"
+    );
+    assert_eq!(
+        run_err("[data.synth]\nhouses = 2"),
+        "r.toml: key `finetune.eval_splits`: the synthetic world's val_unseen split would be empty: no house is held out for it (data.synth.houses < 3)"
+    );
+    // The same world is fine when nothing validates on the empty split.
+    RunConfig::from_toml_str(
+        "[data.synth]\nval_seen_paths = 0\n[finetune]\neval_splits = [\"val_unseen\"]",
+        "r.toml",
+    )
+    .unwrap();
+}
+
+#[test]
+fn unknown_keys_anywhere_are_refused() {
+    for (text, want) in [
+        (
+            "[trian]",
+            r#"r.toml: key `trian`: unknown section (expected one of ["run", "data", "model", "pretrain", "finetune"])"#,
+        ),
+        (
+            "[run]\nnmae = \"x\"",
+            "r.toml: key `run.nmae`: unknown field `nmae`, expected one of `name`, `out_dir`, `seed`, `task`",
+        ),
+        (
+            "[pretrain.optim]\nlrr = 1.0",
+            "r.toml: key `pretrain.optim`: unknown field `lrr`, expected one of `lr`, `warmup`, `weight_decay`, `grad_clip`",
+        ),
+        (
+            "[finetune]\noptim = { lr = 1e-4, warmup = 0, weight_decay = 0.0, grad_clip = 1.0, clip = 2.0 }",
+            "r.toml: key `finetune.optim`: unknown field `clip`, expected one of `lr`, `warmup`, `weight_decay`, `grad_clip`",
+        ),
+    ] {
+        assert_eq!(run_err(text), want, "{text}");
+    }
+    for (text, start) in [
+        (
+            "[data]\nsorce = \"files\"",
+            "r.toml: key `data.sorce`: unknown field `sorce`, expected one of `source`,",
+        ),
+        (
+            "[data.synth]\nhousez = 3",
+            "r.toml: key `data.synth`: unknown field `housez`, expected one of `seed`, `houses`,",
+        ),
+        (
+            "[model]\nhiden = 3",
+            "r.toml: key `model.hiden`: unknown field `hiden`, expected one of `hidden`,",
+        ),
+        (
+            "[pretrain]\nmlmm = 1.0",
+            "r.toml: key `pretrain.mlmm`: unknown field `mlmm`, expected one of `steps`,",
+        ),
+        (
+            "[finetune]\nstepz = 3",
+            "r.toml: key `finetune.stepz`: unknown field `stepz`, expected one of `steps`,",
+        ),
+    ] {
+        let e = run_err(text);
+        assert!(e.starts_with(start), "{text}: {e}");
+    }
+}
+
+#[test]
+fn run_values_of_the_wrong_type_name_their_key() {
+    assert_eq!(
+        run_err("[finetune]\nbatch = \"8\""),
+        "r.toml: key `finetune.batch`: invalid type: string \"8\", expected usize"
+    );
+    assert_eq!(
+        run_err("model = 3"),
+        "r.toml: key `model`: 3: expected a table"
+    );
+    assert_eq!(
+        run_err("[run]\ntask = \"r3r\""),
+        "r.toml: key `run.task`: unknown variant `r3r`, expected `r2r` or `reverie`"
+    );
+}
+
+/// A tiny model's checkpoint under `dir`, and a way to rewrite its manifest.
+fn tiny_checkpoint(dir: &std::path::Path) -> std::path::PathBuf {
+    let base = dir.join("last");
+    let cfg = NavModelConfig::tiny();
+    let model = cfg.init(&Device::default());
+    let state = json!({"phase": "finetune", "step": 0, "extra": null});
+    checkpoint::save(&base, &model, &cfg, None, state).unwrap();
+    base
+}
+
+fn edit_manifest(base: &std::path::Path, edit: impl FnOnce(&mut Value)) {
+    let path = checkpoint::paths(base).0;
+    let mut v: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    edit(&mut v);
+    std::fs::write(&path, v.to_string()).unwrap();
+}
+
+#[test]
+fn manifest_model_configs_are_checked_before_any_model_is_built() {
+    let tmp = Tmp::new("manifest_ranges");
+    let base = tiny_checkpoint(&tmp.0);
+    let device = Device::default();
+    let manifest = checkpoint::paths(&base).0.display().to_string();
+    let tiny = NavModelConfig::tiny();
+    assert!(checkpoint::load_nav(&base, Some(&tiny), &device).is_ok());
+    let load = |edit: &dyn Fn(&mut Value)| {
+        let base = tiny_checkpoint(&tmp.0);
+        edit_manifest(&base, edit);
+        checkpoint::load_nav(&base, None, &device)
+            .err()
+            .expect("refused")
+            .to_string()
+    };
+    // Building this model would divide by zero heads.
+    assert_eq!(
+        load(&|v| v["model_config"]["heads"] = json!(0)),
+        format!("{manifest}: key `model_config.heads`: 0 is outside [1, 16]")
+    );
+    assert_eq!(
+        load(&|v| v["model_config"]["dropout"] = json!(1.5)),
+        format!("{manifest}: key `model_config.dropout`: 1.5 is outside [0, 1)")
+    );
+    assert_eq!(
+        load(&|v| v["model_config"]["max_steps"] = json!(0)),
+        format!("{manifest}: key `model_config.max_steps`: 0 is outside [1, 1048576]")
+    );
+    assert_eq!(
+        load(&|v| v["model"]["name"] = json!("../elsewhere.safetensors")),
+        format!("{manifest}: key `model.name`: \"../elsewhere.safetensors\": expected a file name beside the manifest")
+    );
+    // A foreign (valid) config is named before it is built.
+    let base = tiny_checkpoint(&tmp.0);
+    edit_manifest(&base, |v| v["model_config"]["hidden"] = json!(32));
+    assert_eq!(
+        checkpoint::load_nav(&base, Some(&tiny), &device)
+            .err()
+            .expect("foreign refused")
+            .to_string(),
+        format!("{manifest}: key `model_config`: checkpoint of a different model: hidden (run: 16, checkpoint: 32)")
+    );
+}
+
+#[test]
+fn unknown_manifest_keys_are_refused() {
+    let tmp = Tmp::new("manifest_keys");
+    let device = Device::default();
+    let base = tiny_checkpoint(&tmp.0);
+    let manifest = checkpoint::paths(&base).0.display().to_string();
+    edit_manifest(&base, |v| v["notes"] = json!("x"));
+    assert_eq!(
+        checkpoint::load_nav(&base, None, &device).err().expect("refused").to_string(),
+        format!("{manifest}: malformed manifest: unknown field `notes`, expected one of `format`, `version`, `model_config`, `param_ids`, `model`, `optimizer`, `state`")
+    );
+    for (edit, start) in [
+        (
+            (|v: &mut Value| v["model_config"]["hiden"] = json!(3)) as fn(&mut Value),
+            "malformed manifest: unknown field `hiden`, expected one of `hidden`,",
+        ),
+        (
+            |v: &mut Value| v["model"]["size"] = json!(3),
+            "malformed manifest: unknown field `size`, expected one of `name`, `bytes`, `fnv1a`",
+        ),
+    ] {
+        let base = tiny_checkpoint(&tmp.0);
+        edit_manifest(&base, edit);
+        let e = checkpoint::load_nav(&base, None, &device)
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(e.starts_with(&format!("{manifest}: {start}")), "{e}");
+    }
 }

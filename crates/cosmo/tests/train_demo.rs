@@ -17,6 +17,7 @@ fn side_by_side_training_gives_the_sequential_results() {
             quick: true,
             quiet: true,
             sequential,
+            force: false,
         })
         .unwrap()
     };

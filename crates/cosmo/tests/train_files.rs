@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::Tmp;
+use common::{assert_r2r_means_recounted, Tmp};
 
 use cosmo::train::data::{FilesOptions, NavData};
 use cosmo::train::run::{eval_checkpoint, prepare, train, RunOptions};
@@ -275,10 +275,7 @@ fn short_run_on_a_folder_trains_and_evaluates() {
     let ev = eval_checkpoint(&cfg2, &data2, &out.join("best"), "val_unseen").unwrap();
     assert_eq!(ev.episodes, n);
     assert_eq!(ev.predictions.len(), n);
-    for m in [ev.means.sr, ev.means.spl, ev.means.osr] {
-        assert!((0.0..=100.0).contains(&m), "{m}");
-    }
-    assert!(ev.means.ne.is_finite() && ev.means.tl.is_finite());
+    assert_r2r_means_recounted(&data2, &ev);
 }
 
 fn err_text<T>(r: Result<T, cosmo::error::CosmoError>) -> String {
@@ -486,4 +483,61 @@ fn swapped_instructions_move_between_episodes_only() {
         "{moved} of {n} episodes got another instruction"
     );
     assert!(data.swap_instructions("nope").is_err());
+}
+
+#[test]
+fn empty_splits_are_refused_when_the_data_is_read() {
+    let tmp = Tmp::new("files_empty");
+    let w = world();
+    let dir = tmp.0.join("data");
+    write_world(&w, &dir, Some(&tokenizer())).unwrap();
+    let ann = |s: &str| dir.join(format!("R2R/R2R_{s}.json"));
+    // An empty validation split loads; validating on it is refused, and so
+    // is a split the folder does not have.
+    std::fs::write(ann("val_seen"), "[]").unwrap();
+    std::fs::remove_file(ann("val_unseen")).unwrap();
+    let data = NavData::from_files(&dir, &opts(false)).unwrap();
+    assert_eq!(
+        err_text(data.check_eval_splits(&["val_seen".into()])),
+        format!(
+            "{}: key `finetune.eval_splits`: the val_seen split holds no episodes: nothing to validate on",
+            ann("val_seen").display()
+        )
+    );
+    assert_eq!(
+        err_text(data.check_eval_splits(&["val_unseen".into()])),
+        r#"<run config>: key `finetune.eval_splits`: `val_unseen` is not in the data (have ["train", "val_seen"])"#
+    );
+    // Evaluating it directly (`cosmo eval --split`) is refused too, not NaN.
+    let device = cosmo::burn::prelude::Device::default();
+    let model = cosmo::config::NavModelConfig::tiny().init(&device);
+    assert_eq!(
+        err_text(cosmo::train::evaluate::evaluate(
+            &model, &data, "val_seen", 4, 0, 5, &device
+        )),
+        format!(
+            "{}: key `split`: the val_seen split holds no episodes: nothing to validate on",
+            ann("val_seen").display()
+        )
+    );
+    // An empty train split: refused when the folder is read.
+    std::fs::write(ann("train"), "[]").unwrap();
+    assert_eq!(
+        err_text(NavData::from_files(&dir, &opts(false))),
+        format!(
+            "{}: key `train`: the train split holds no episodes: training draws its batches from it",
+            ann("train").display()
+        )
+    );
+    // A synthetic world without training episodes: the same.
+    let mut c = w.config.clone();
+    c.train_paths = 0;
+    let synth = tmp.0.join("synth");
+    assert_eq!(
+        err_text(NavData::from_synth(&generate(&c), &synth, MAX_LEN)),
+        format!(
+            "{}: key `train`: the train split holds no episodes: training draws its batches from it",
+            synth.join("R2R/R2R_train.json").display()
+        )
+    );
 }

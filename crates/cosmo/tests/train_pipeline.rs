@@ -1,11 +1,16 @@
-//! End-to-end training on a tiny synthetic world: the loop runs, the loss
-//! falls, validation numbers come from the evaluator.
+//! End-to-end training on a tiny synthetic world: the loop runs, the
+//! validation numbers are those of the agent's trajectories, and with
+//! teacher forcing on a fixed batch the loss falls.
 
 use cosmo::burn::module::Module;
 use cosmo::burn::prelude::Device;
 use cosmo::train::checkpoint::load_nav;
+use cosmo::train::evaluate::EvalResult;
 use cosmo::train::run::{eval_checkpoint, prepare, pretrain_run, train, RunOptions};
 use cosmo::train::runconfig::RunConfig;
+
+mod common;
+use common::{assert_r2r_means_recounted, Tmp};
 
 fn tiny(out: &std::path::Path, pre: u64, ft: u64) -> RunConfig {
     let text = format!(
@@ -77,7 +82,7 @@ fn tiny_run_trains_and_evaluates() {
         .all(|(_, l)| l.is_finite() && *l > 0.0));
     let ev = &out.evals[0];
     assert_eq!(ev.episodes, data.split("val_unseen").unwrap().len());
-    assert!((0.0..=100.0).contains(&ev.means.sr));
+    assert_r2r_means_recounted(&data, ev);
     assert!(dir.join("last.json").exists() && dir.join("best.model.safetensors").exists());
     let log = cosmo::train::log::JsonlLog::read(&dir.join("log.jsonl"));
     assert_eq!(
@@ -87,6 +92,96 @@ fn tiny_run_trains_and_evaluates() {
         4
     );
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Teacher forcing on a fixed batch (all four training episodes at every
+/// step) learns: the mean of the last 5 of 20 logged losses is under 3/4 of
+/// the mean of the first 5. With a fixed batch and no dropout a loop that
+/// does not learn repeats one loss (ratio 1); this recipe gives about 0.52.
+/// (The default recipe's loss, as in the run above, is no learning signal
+/// over a few steps: its batches change and its sampled rollouts sum a loss
+/// over however many actions the agent takes; it rose over the 4 steps.)
+#[test]
+fn teacher_forced_loss_falls_on_a_fixed_batch() {
+    let t = Tmp::new("train_falls");
+    let mut cfg = tiny(&t.0, 0, 20);
+    cfg.data.synth.train_paths = 1; // per training house: 4 episodes
+    cfg.finetune.batch = 4;
+    cfg.finetune.teacher_weight = 1.0;
+    cfg.finetune.sample_weight = 0.0;
+    cfg.finetune.optim.lr = 3e-3;
+    let (cfg, data) = prepare(&cfg).unwrap();
+    assert_eq!(data.split("train").unwrap().len(), cfg.finetune.batch);
+    let out = train(&cfg, &data, &RunOptions::scratch()).unwrap();
+    let loss: Vec<f64> = out.finetune.losses.iter().map(|(_, l)| *l).collect();
+    assert_eq!(loss.len(), 20);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (first, last) = (mean(&loss[..5]), mean(&loss[15..]));
+    eprintln!("teacher-forced loss {first:.3} -> {last:.3}");
+    assert!(last < 0.75 * first, "losses {loss:?}");
+}
+
+/// The recount passes the means of a perfect agent (each ground-truth path
+/// as its trajectory: SR and SPL 100, NE 0) and fails them with one number
+/// off or NaN.
+#[test]
+fn recount_fails_wrong_or_nan_means() {
+    use std::panic::{catch_unwind, AssertUnwindSafe};
+    use vln::metrics::{r2r_item, R2rMeans};
+    use vln::preds::{Prediction, TrajPoint};
+    let t = Tmp::new("recount");
+    let (_, data) = prepare(&tiny(&t.0, 0, 1)).unwrap();
+    let items = data.split("val_unseen").unwrap();
+    let predictions: Vec<Prediction> = items
+        .iter()
+        .map(|it| Prediction {
+            instr_id: it.instr_id.clone(),
+            trajectory: it
+                .path
+                .iter()
+                .map(|&v| TrajPoint {
+                    viewpoint: data.graphs[&it.scan].id(v).to_string(),
+                    heading: None,
+                    elevation: None,
+                })
+                .collect(),
+            pred_obj_id: None,
+        })
+        .collect();
+    let scores: Vec<_> = items
+        .iter()
+        .map(|it| r2r_item(&data.graphs[&it.scan], &it.path, &it.path))
+        .collect();
+    let perfect = R2rMeans::of(&scores);
+    assert_eq!((perfect.sr, perfect.spl, perfect.ne), (100.0, 100.0, 0.0));
+    let ev = |means| EvalResult {
+        split: "val_unseen".into(),
+        means,
+        reverie: None,
+        predictions: predictions.clone(),
+        episodes: items.len(),
+        seconds: 0.0,
+    };
+    assert_r2r_means_recounted(&data, &ev(perfect));
+    for bad in [
+        R2rMeans {
+            sr: 50.0,
+            ..perfect
+        },
+        R2rMeans {
+            tl: perfect.tl + 0.5,
+            ..perfect
+        },
+        R2rMeans {
+            ne: f64::NAN,
+            ..perfect
+        },
+    ] {
+        let r = catch_unwind(AssertUnwindSafe(|| {
+            assert_r2r_means_recounted(&data, &ev(bad))
+        }));
+        assert!(r.is_err(), "{bad:?} passed");
+    }
 }
 
 /// Every float parameter of a module, in visiting order.

@@ -9,6 +9,9 @@ use cosmo::train::log::JsonlLog;
 use cosmo::train::run::{prepare, train, RunOptions};
 use cosmo::train::runconfig::RunConfig;
 
+mod common;
+use common::max_abs_diff;
+
 fn config(out: &Path) -> RunConfig {
     let text = format!(
         r#"
@@ -136,12 +139,7 @@ fn killed_and_resumed_run_matches_uninterrupted_run() {
         weights(&a.join("last"), &device),
         weights(&b.join("last"), &device),
     );
-    assert_eq!(wa.len(), wb.len());
-    let worst = wa
-        .iter()
-        .zip(&wb)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0f32, f32::max);
+    let worst = max_abs_diff(&wa, &wb);
     assert!(worst <= 1e-6, "final weights differ by up to {worst}");
     std::fs::remove_dir_all(&a).ok();
     std::fs::remove_dir_all(&b).ok();

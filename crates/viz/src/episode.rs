@@ -124,9 +124,9 @@ pub fn build_episode(ep: &Episode) -> Result<BuiltEpisode> {
             )
         }
         Some(t) => {
-            let goal_ids: Vec<&str> = t.goals.iter().map(String::as_str).collect();
-            // Goal viewpoints missing from the graph are dropped, as the scorer does.
-            let goals: Vec<usize> = goal_ids.iter().filter_map(|v| g.index_of(v)).collect();
+            // As the scorer: a goal viewpoint missing from the graph is an error.
+            let goals = vln::metrics::bbox::goal_indices(g, t.obj_id, t.goals)
+                .map_err(|m| Error::invalid("annotation", ep.instr_id, m))?;
             if goals.is_empty() {
                 return Err(Error::invalid(
                     "annotation",

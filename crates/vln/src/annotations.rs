@@ -132,6 +132,20 @@ pub fn parse_episodes(task: Task, file: &Path, text: &str) -> Result<Vec<Episode
             })?;
             let instructions = r.instructions.unwrap_or_default();
             if let Some(enc) = &r.instr_encodings {
+                if let Some((j, e)) = enc.iter().enumerate().find(|(_, e)| e.len() < 2) {
+                    return Err(Error::invalid(
+                        file,
+                        at(&format!("instr_encodings[{j}]")),
+                        format!("{} ids: expected [CLS] .. [SEP], at least 2", e.len()),
+                    ));
+                }
+                if enc.is_empty() && instructions.is_empty() {
+                    return Err(Error::invalid(
+                        file,
+                        at("instr_encodings"),
+                        "expected a non-empty list of encodings",
+                    ));
+                }
                 if !instructions.is_empty() && enc.len() != instructions.len() {
                     return Err(Error::invalid(
                         file,

@@ -148,6 +148,17 @@ struct Official<'a> {
     pred_obj_id: Option<Value>,
 }
 
+/// An object id as the official format writes it: a number where the id is
+/// a number's own decimal text (`"12"` -> `12`), else the text unchanged
+/// (`"007"`, `"+5"`, `"chair_3"`): ids are compared textually, so `"007"`
+/// must never come back as `7`.
+pub fn official_obj_id(id: &str) -> Value {
+    match id.parse::<i64>() {
+        Ok(n) if n.to_string() == id => Value::from(n),
+        _ => Value::from(id),
+    }
+}
+
 /// Writes predictions in the official submission format (missing headings
 /// and elevations are written as 0). Numeric object ids stay numbers.
 pub fn write_official(file: &Path, preds: &[Prediction]) -> Result<()> {
@@ -166,11 +177,7 @@ pub fn write_official(file: &Path, preds: &[Prediction]) -> Result<()> {
                     )
                 })
                 .collect(),
-            pred_obj_id: p.pred_obj_id.as_ref().map(|o| {
-                o.parse::<i64>()
-                    .map(Value::from)
-                    .unwrap_or_else(|_| Value::from(o.as_str()))
-            }),
+            pred_obj_id: p.pred_obj_id.as_deref().map(official_obj_id),
         })
         .collect();
     let bytes = serde_json::to_vec(&rows).map_err(|e| Error::json(file, e))?;

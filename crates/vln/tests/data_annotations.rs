@@ -225,6 +225,18 @@ fn bad_annotations_name_file_and_key() {
         .unwrap_err()
         .to_string()
         .contains("no tokenizer"));
+    // Stored encodings without [CLS] and [SEP] (an empty instruction).
+    let e = parse_episodes(
+        Task::R2r,
+        f,
+        r#"[{"path_id": 7, "scan": "s", "path": ["a"], "heading": 0, "instructions": ["go", ""], "instr_encodings": [[101, 2175, 102], []]}]"#,
+    )
+    .unwrap_err()
+    .to_string();
+    assert_eq!(
+        e,
+        "R2R_x.json: path_id 7 field instr_encodings[1]: 0 ids: expected [CLS] .. [SEP], at least 2"
+    );
     let e = load_split(&dataset(), Task::R2r, "val_seen", None, None)
         .unwrap_err()
         .to_string();

@@ -476,3 +476,74 @@ fn merged_bboxes_file_gives_the_same_goals() {
             .contains(g.path.last().unwrap()));
     }
 }
+
+#[test]
+fn reverie_goals_missing_from_the_graph_are_item_errors() {
+    let conn = conn();
+    let (gt, _) = reverie();
+    let preds = read_predictions(&fixtures().join("nav_reverie/gt_walk_duet.json")).unwrap();
+    let p = preds[0].clone();
+    let item = &gt.items[&p.instr_id];
+    let obj = item.obj_id.clone().unwrap();
+    // The object is seen from a real goal and from a viewpoint the scan lacks.
+    let goal = item.path.last().unwrap();
+    let bboxes = json!({
+        format!("{}_{goal}", item.scan): {obj.as_str(): {"visible_pos": [1]}},
+        format!("{}_nosuchviewpoint", item.scan): {obj.as_str(): {"visible_pos": [1]}},
+    });
+    let tmp = std::env::temp_dir().join(format!("nav_bboxes_ghost_{}.json", std::process::id()));
+    std::fs::write(&tmp, bboxes.to_string()).unwrap();
+    let o = Obj2Vps::load(&tmp, None).unwrap();
+    std::fs::remove_file(&tmp).unwrap();
+    let rep = score_predictions(&gt, &conn, Some(&o), std::slice::from_ref(&p)).unwrap();
+    assert!(rep.items.is_empty(), "scored despite a missing goal");
+    assert_eq!(
+        rep.errors,
+        vec![vln::metrics::score::ItemError {
+            instr_id: p.instr_id.clone(),
+            msg: format!(
+                "goal viewpoint nosuchviewpoint of object {obj} (BBox annotations) is not in scan {}",
+                item.scan
+            ),
+        }]
+    );
+}
+
+#[test]
+fn object_ids_are_written_as_they_were_read() {
+    let text = json!([
+        {"instr_id": "1_0", "trajectory": [["a"]], "predObjId": "007"},
+        {"instr_id": "2_0", "trajectory": [["a"]], "predObjId": 12},
+        {"instr_id": "3_0", "trajectory": [["a"]], "predObjId": "+5"},
+        {"instr_id": "4_0", "trajectory": [["a"]], "predObjId": "-3"},
+        {"instr_id": "5_0", "trajectory": [["a"]], "predObjId": "chair_3"},
+    ]);
+    let preds = parse_predictions("p.json".as_ref(), &text.to_string()).unwrap();
+    let out = std::env::temp_dir().join(format!("nav_official_ids_{}.json", std::process::id()));
+    write_official(&out, &preds).unwrap();
+    let written: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let ids: Vec<Value> = written
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["predObjId"].clone())
+        .collect();
+    assert_eq!(
+        ids,
+        vec![
+            json!("007"),
+            json!(12),
+            json!("+5"),
+            json!(-3),
+            json!("chair_3")
+        ]
+    );
+    let back = read_predictions(&out).unwrap();
+    std::fs::remove_file(&out).unwrap();
+    assert_eq!(
+        back.iter()
+            .map(|p| p.pred_obj_id.clone().unwrap())
+            .collect::<Vec<_>>(),
+        ["007", "12", "+5", "-3", "chair_3"]
+    );
+}

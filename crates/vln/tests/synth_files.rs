@@ -266,3 +266,49 @@ fn dataset_check_accepts_the_folder_unchanged() {
         assert!(r.is_ok() && r.warnings() == 0, "{}", r.render());
     }
 }
+
+#[test]
+fn statistics_refuse_malformed_items() {
+    let fixture = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/fixtures/annotations/dataset/connectivity");
+    let dir = std::env::temp_dir().join(format!("cosmo_stats_bad_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("R2R")).unwrap();
+    let paths = DataPaths {
+        connectivity: fixture,
+        ..DataPaths::folder(&dir)
+    };
+    let file = dir.join("R2R/R2R_train.json");
+    let vp = "c9e8dc09263e4d0da77d16de0ecddd39";
+    for (items, want) in [
+        (
+            r#"[{"scan": "8194nk5LbLH", "path": [], "instructions": ["go"]}]"#.to_string(),
+            "[0].path: expected a non-empty list of viewpoint ids",
+        ),
+        (
+            format!(r#"[{{"scan": "8194nk5LbLH", "path": ["{vp}", 7], "instructions": ["go"]}}]"#),
+            "[0].path: expected a non-empty list of viewpoint ids",
+        ),
+        (
+            format!(r#"[{{"scan": "8194nk5LbLH", "path": ["{vp}"], "instructions": [3]}}]"#),
+            "[0].instructions: expected a list of instruction texts",
+        ),
+        (
+            r#"{"scan": "8194nk5LbLH"}"#.to_string(),
+            "top level: expected an array of annotation items",
+        ),
+    ] {
+        std::fs::write(&file, &items).unwrap();
+        let e = dataset_stats(&paths).unwrap_err().to_string();
+        assert_eq!(e, format!("{}: {want}", file.display()), "{items}");
+    }
+    // The same file with a well-formed item reads.
+    std::fs::write(
+        &file,
+        format!(r#"[{{"scan": "8194nk5LbLH", "path": ["{vp}"], "instructions": ["go on"]}}]"#),
+    )
+    .unwrap();
+    let s = dataset_stats(&paths).unwrap();
+    assert_eq!((s.r2r.paths, s.r2r.words.mean), (1, 2.0));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

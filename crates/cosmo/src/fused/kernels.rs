@@ -470,19 +470,22 @@ pub fn masked_softmax_backward(y: &[f32], gy: &[f32], n: usize, scale: f32) -> V
 
 #[cfg(test)]
 mod tests {
+    use crate::testutil::worst;
+
     #[test]
     fn erf_is_accurate() {
-        let mut worst = 0f64;
+        let mut errs = Vec::new();
         let mut x = -6.0f32;
         while x < 6.0 {
             // erf via f64 series/continued fraction is not in std: use the
             // complementary identity with a high-order f64 reference.
             let want = erf_f64(x as f64);
             for got in [super::erf::<false>(x), super::erf::<true>(x)] {
-                worst = worst.max((got as f64 - want).abs());
+                errs.push((got as f64 - want).abs());
             }
             x += 0.00731;
         }
+        let worst = worst(errs);
         assert!(worst < 1e-6, "worst abs error {worst}");
     }
 

@@ -136,6 +136,7 @@ unsafe fn columns(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testutil::worst;
 
     /// Naive triple loop in f64.
     fn naive(x: &[f32], rows: usize, w: &[f32], k: usize, n: usize, b: &[f32]) -> Vec<f32> {
@@ -177,13 +178,9 @@ mod tests {
             let (x, w, b) = (values(rows * k, 1), values(k * n, 2), values(n, 3));
             let got = linear_rows(&x, rows, &w, k, n, &b);
             let want = naive(&x, rows, &w, k, n, &b);
-            let worst = got
-                .iter()
-                .zip(&want)
-                .map(|(g, w)| (g - w).abs())
-                .fold(0f32, f32::max);
+            let worst = worst(got.iter().zip(&want).map(|(g, w)| (g - w).abs()));
             assert!(
-                worst < 1e-3 * (k as f32).sqrt(),
+                worst < 1e-3 * (k as f64).sqrt(),
                 "{rows}x{k}x{n}: off by {worst}"
             );
         }

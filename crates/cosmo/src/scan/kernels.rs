@@ -520,6 +520,7 @@ pub fn backward(inp: &ScanInputs, up: Upstream) -> ScanGrads {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testutil::worst;
 
     /// The portable path (no FMA, baseline ISA) agrees with the dispatched one.
     #[test]
@@ -559,10 +560,7 @@ mod tests {
                 );
             }
         }
-        let worst = got
-            .iter()
-            .zip(&want)
-            .fold(0f32, |m, (g, w)| m.max((g - w).abs()));
+        let worst = worst(got.iter().zip(&want).map(|(g, w)| (g - w).abs()));
         assert!(worst < 1e-5, "portable forward differs by {worst}");
     }
 }

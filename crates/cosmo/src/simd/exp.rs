@@ -77,35 +77,39 @@ pub fn log1p_01<const FMA: bool>(u: f32) -> f32 {
 
 #[cfg(test)]
 mod tests {
+    use crate::testutil::worst;
+
     #[test]
     fn log1p_matches_f64() {
-        let mut worst = 0f64;
+        let mut errs = Vec::new();
         let mut u = 0f32;
         while u <= 1.0 {
             for v in [u, u * 1e-6, u * 1e-30] {
                 let want = (v as f64).ln_1p();
                 for got in [super::log1p_01::<false>(v), super::log1p_01::<true>(v)] {
                     let err = (got as f64 - want).abs() / want.max(1e-300);
-                    worst = worst.max(if v == 0.0 { got.abs() as f64 } else { err });
+                    errs.push(if v == 0.0 { got.abs() as f64 } else { err });
                 }
             }
             u += 0.000_913;
         }
+        let worst = worst(errs);
         assert!(worst < 3e-7, "worst relative error {worst}");
         assert_eq!(super::log1p_01::<true>(1.0), std::f32::consts::LN_2);
     }
 
     #[test]
     fn matches_std_exp() {
-        let mut worst = 0f32;
+        let mut errs = Vec::new();
         let mut x = -80.0f32;
         while x < 80.0 {
             for got in [super::exp::<false>(x), super::exp::<true>(x)] {
                 let want = (x as f64).exp();
-                worst = worst.max(((got as f64 - want) / want).abs() as f32);
+                errs.push(((got as f64 - want) / want).abs());
             }
             x += 0.0137;
         }
+        let worst = worst(errs);
         assert!(worst < 4e-7, "worst relative error {worst}");
         assert_eq!(super::exp::<false>(0.0), 1.0);
         assert!(super::exp::<true>(-1000.0) < 1e-37);

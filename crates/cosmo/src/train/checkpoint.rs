@@ -26,6 +26,7 @@ const FORMAT: &str = "cosmo-checkpoint";
 const VERSION: u32 = 1;
 
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
 pub struct FileEntry {
     pub name: String,
     pub bytes: u64,
@@ -33,6 +34,7 @@ pub struct FileEntry {
 }
 
 #[derive(Serialize, Deserialize, Clone, Debug)]
+#[serde(deny_unknown_fields)]
 pub struct Manifest {
     pub format: String,
     pub version: u32,
@@ -189,10 +191,31 @@ pub fn read_manifest(base: &Path) -> Result<Manifest, CosmoError> {
             detail: format!("expected checkpoint version {VERSION}"),
         });
     }
-    serde_json::from_value(v).map_err(|e| CosmoError::Load {
-        file,
+    let m: Manifest = serde_json::from_value(v).map_err(|e| CosmoError::Load {
+        file: file.clone(),
         detail: format!("malformed manifest: {e}"),
-    })
+    })?;
+    let bad = |key: String, detail: String| CosmoError::Config {
+        file: file.clone(),
+        key,
+        detail,
+    };
+    m.model_config
+        .check()
+        .map_err(|(k, d)| bad(format!("model_config.{k}"), d))?;
+    for (key, entry) in [
+        ("model", Some(&m.model)),
+        ("optimizer", m.optimizer.as_ref()),
+    ] {
+        let Some(e) = entry else { continue };
+        if Path::new(&e.name).file_name() != Some(std::ffi::OsStr::new(&e.name)) {
+            return Err(bad(
+                format!("{key}.name"),
+                format!("{:?}: expected a file name beside the manifest", e.name),
+            ));
+        }
+    }
+    Ok(m)
 }
 
 struct SetIds {
@@ -217,6 +240,34 @@ pub struct Loaded<M> {
     pub manifest: Manifest,
 }
 
+/// Refuses checkpoint `base` when its model config `got` is not `want`,
+/// naming every differing key.
+fn same_config(base: &Path, want: &NavModelConfig, got: &NavModelConfig) -> Result<(), CosmoError> {
+    if want == got {
+        return Ok(());
+    }
+    let as_map = |c: &NavModelConfig| match serde_json::to_value(c) {
+        Ok(serde_json::Value::Object(m)) => m,
+        _ => serde_json::Map::new(),
+    };
+    let (a, b) = (as_map(want), as_map(got));
+    let diff: Vec<String> = a
+        .iter()
+        .filter(|(k, v)| b.get(k.as_str()) != Some(v))
+        .map(|(k, v)| {
+            format!(
+                "{k} (run: {v}, checkpoint: {})",
+                b.get(k.as_str()).cloned().unwrap_or_default()
+            )
+        })
+        .collect();
+    Err(CosmoError::Config {
+        file: paths(base).0.display().to_string(),
+        key: "model_config".into(),
+        detail: format!("checkpoint of a different model: {}", diff.join(", ")),
+    })
+}
+
 /// Loads the navigation model of a checkpoint onto `device` (config from the manifest).
 pub fn load_nav(
     base: &Path,
@@ -224,6 +275,9 @@ pub fn load_nav(
     device: &Device,
 ) -> Result<NavModel, CosmoError> {
     let m = read_manifest(base)?;
+    if let Some(want) = expect {
+        same_config(base, want, &m.model_config)?;
+    }
     let model = m.model_config.init(device);
     if m.state.get("phase").and_then(serde_json::Value::as_str) == Some("pretrain") {
         // Pretraining checkpoints hold the navigation model under `nav.`
@@ -263,29 +317,7 @@ fn load_inner<M: ModuleSnapshot>(
         .unwrap_or_default();
     let file = manifest_path.display().to_string();
     if let Some(want) = expect {
-        if *want != manifest.model_config {
-            let (a, b) = (
-                serde_json::to_value(want).unwrap(),
-                serde_json::to_value(&manifest.model_config).unwrap(),
-            );
-            let diff: Vec<String> = a
-                .as_object()
-                .unwrap()
-                .iter()
-                .filter(|(k, v)| b.get(k.as_str()) != Some(v))
-                .map(|(k, v)| {
-                    format!(
-                        "{k} (run: {v}, checkpoint: {})",
-                        b.get(k.as_str()).cloned().unwrap_or_default()
-                    )
-                })
-                .collect();
-            return Err(CosmoError::Config {
-                file,
-                key: "model_config".into(),
-                detail: format!("checkpoint of a different model: {}", diff.join(", ")),
-            });
-        }
+        same_config(base, want, &manifest.model_config)?;
     }
     let mb = read_checked(&dir, &manifest.model, "model weights")?;
     let mut store = SafetensorsStore::from_bytes(Some(mb));

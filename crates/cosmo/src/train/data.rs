@@ -28,7 +28,7 @@ use vln::graph::{Connectivity, ScanGraph};
 use vln::synth::{self, Split, SynthWorld};
 use vln::tokenizer::InstrTokenizer;
 
-use crate::error::CosmoError;
+use crate::error::{CosmoError, RUN_CONFIG};
 
 use super::checkpoint::atomic_write;
 use super::runconfig::{Task, DEFAULT_FEATURE_CACHE};
@@ -173,6 +173,9 @@ pub struct NavData {
     pub conn: Connectivity,
     pub graphs: HashMap<String, Arc<ScanGraph>>,
     pub splits: BTreeMap<String, Vec<NavItem>>,
+    /// The annotation file each split was read from (synthetic data: the
+    /// file written under the world folder).
+    pub split_files: BTreeMap<String, PathBuf>,
     pub vocab: Vocab,
     /// The special ids of `vocab` (padding, MLM masking).
     pub specials: Specials,
@@ -212,13 +215,11 @@ impl NavData {
                 .r2r_split(Split::Train)
                 .flat_map(|it| it.instructions.iter().map(String::as_str)),
         );
+        let mut split_files = BTreeMap::new();
         for sp in synth::SPLITS {
-            write_encoded_annotations(
-                synth::write::r2r_json(world, sp),
-                &vocab,
-                max_len,
-                &dir.join("R2R").join(format!("R2R_{}.json", sp.name())),
-            )?;
+            let file = dir.join("R2R").join(format!("R2R_{}.json", sp.name()));
+            write_encoded_annotations(synth::write::r2r_json(world, sp), &vocab, max_len, &file)?;
+            split_files.insert(sp.name().to_string(), file);
         }
         let mut splits = BTreeMap::new();
         for split in [Split::Train, Split::ValSeen, Split::ValUnseen] {
@@ -239,17 +240,20 @@ impl NavData {
             }
             splits.insert(split.name().to_string(), items);
         }
-        Ok(NavData {
+        split_files.retain(|k, _| splits.contains_key(k));
+        NavData {
             conn,
             graphs,
             splits,
+            split_files,
             vocab: Vocab::Words(vocab),
             specials: Specials::WORDS,
             feat_dim: world.config.feature_dim,
             task: Task::R2r,
             features: synth_view_features(world),
             objects: None,
-        })
+        }
+        .with_train()
     }
 
     /// Assembles synthetic data whose files `reverie::from_synth` wrote.
@@ -257,14 +261,16 @@ impl NavData {
         conn: Connectivity,
         graphs: HashMap<String, Arc<ScanGraph>>,
         splits: BTreeMap<String, Vec<NavItem>>,
+        split_files: BTreeMap<String, PathBuf>,
         vocab: WordVocab,
         world: &SynthWorld,
         objects: HashMap<String, Vec<Arc<VpObjects>>>,
-    ) -> Self {
+    ) -> Result<Self, CosmoError> {
         NavData {
             conn,
             graphs,
             splits,
+            split_files,
             vocab: Vocab::Words(vocab),
             specials: Specials::WORDS,
             feat_dim: world.config.feature_dim,
@@ -272,6 +278,7 @@ impl NavData {
             features: synth_view_features(world),
             objects: Some(Objects::Memory(objects)),
         }
+        .with_train()
     }
 
     /// Reads a dataset folder in DUET's layout (R2R task): the graphs of
@@ -347,6 +354,7 @@ impl NavData {
         };
         let mut graphs: HashMap<String, Arc<ScanGraph>> = HashMap::new();
         let mut splits = BTreeMap::new();
+        let mut split_files = BTreeMap::new();
         for split in RUN_SPLITS {
             let Some(file) = annotation_file(dir, ann, split) else {
                 if split == "train" {
@@ -438,6 +446,7 @@ impl NavData {
                 });
             }
             splits.insert(split.to_string(), items);
+            split_files.insert(split.to_string(), file);
         }
         let feat_path = dir.join(
             opts.view_features
@@ -528,10 +537,11 @@ impl NavData {
                 Some(Objects::Store { store, dim })
             }
         };
-        Ok(NavData {
+        NavData {
             conn,
             graphs,
             splits,
+            split_files,
             vocab: Vocab::WordPiece { size: vocab_size },
             specials,
             feat_dim: dim,
@@ -542,7 +552,60 @@ impl NavData {
                 logit_dim: width - FEAT_DIM,
             },
             objects,
+        }
+        .with_train()
+    }
+
+    /// The data, refused when its train split holds no episodes (training
+    /// draws every batch from it).
+    fn with_train(self) -> Result<Self, CosmoError> {
+        if self.splits.get("train").is_some_and(|t| !t.is_empty()) {
+            return Ok(self);
+        }
+        Err(CosmoError::Config {
+            file: self.split_file("train"),
+            key: "train".into(),
+            detail: "the train split holds no episodes: training draws its batches from it".into(),
         })
+    }
+
+    /// The annotation file of `split`, for messages.
+    fn split_file(&self, split: &str) -> String {
+        self.split_files
+            .get(split)
+            .map_or_else(|| "<data>".into(), |f| f.display().to_string())
+    }
+
+    /// The episodes of a split to validate on, refused when the data has no
+    /// such split or it holds no episodes (means over nothing are NaN, and
+    /// no checkpoint would be selected); `key` says where the name came
+    /// from (`finetune.eval_splits`, a command's `split`).
+    pub fn eval_split(&self, name: &str, key: &str) -> Result<&[NavItem], CosmoError> {
+        let items = self.splits.get(name).ok_or_else(|| CosmoError::Config {
+            file: RUN_CONFIG.into(),
+            key: key.into(),
+            detail: format!(
+                "`{name}` is not in the data (have {:?})",
+                self.splits.keys().collect::<Vec<_>>()
+            ),
+        })?;
+        if items.is_empty() {
+            return Err(CosmoError::Config {
+                file: self.split_file(name),
+                key: key.into(),
+                detail: format!("the {name} split holds no episodes: nothing to validate on"),
+            });
+        }
+        Ok(items)
+    }
+
+    /// Every split of `finetune.eval_splits` is there and holds episodes:
+    /// checked when the data is loaded, not at the first validation.
+    pub fn check_eval_splits(&self, names: &[String]) -> Result<(), CosmoError> {
+        for name in names {
+            self.eval_split(name, "finetune.eval_splits")?;
+        }
+        Ok(())
     }
 
     pub fn split(&self, name: &str) -> Result<&[NavItem], CosmoError> {

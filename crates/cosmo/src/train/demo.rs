@@ -23,7 +23,7 @@ use crate::error::CosmoError;
 use super::data::vln_err;
 use super::evaluate::evaluate;
 use super::log::note;
-use super::run::{prepare, train, RunOptions, RunOutcome};
+use super::run::{claim_run_folder, prepare, train, Existing, RunOptions, RunOutcome};
 use super::runconfig::RunConfig;
 
 pub const COSMO_TOML: &str = include_str!("../../../../configs/run_demo_cosmo.toml");
@@ -36,6 +36,9 @@ pub struct DemoOptions {
     pub quiet: bool,
     /// Train the two agents one after the other instead of side by side.
     pub sequential: bool,
+    /// Delete the agents' earlier runs in `out_dir` and start over (without
+    /// it a folder that holds them is refused).
+    pub force: bool,
 }
 
 /// One agent's headline numbers on val_unseen (rates x100, NE in metres).
@@ -208,6 +211,14 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, CosmoError> {
         &opts.out_dir,
         opts.quick,
     )?;
+    let mode = if opts.force {
+        Existing::Replace
+    } else {
+        Existing::Refuse("pass --force to delete it and start over")
+    };
+    for cfg in [&cosmo_cfg, &duet_cfg] {
+        claim_run_folder(cfg, mode, false)?;
+    }
     if !opts.quiet {
         note(&format!(
             "demo: generating a synthetic world ({} houses)",

@@ -86,7 +86,7 @@ pub fn evaluate(
     max_actions: usize,
     device: &Device,
 ) -> Result<EvalResult, CosmoError> {
-    let items = data.split(split)?;
+    let items = data.eval_split(split, "split")?;
     let items: Vec<&NavItem> = items
         .iter()
         .take(if limit == 0 { usize::MAX } else { limit })

@@ -30,13 +30,16 @@ pub fn from_synth(world: &SynthWorld, dir: &Path, max_len: usize) -> Result<NavD
             .flat_map(|it| it.instructions.iter().map(String::as_str)),
     );
     let rev_dir = dir.join("REVERIE");
+    let mut split_files = BTreeMap::new();
     for sp in synth::SPLITS {
+        let file = rev_dir.join(format!("REVERIE_{}.json", sp.name()));
         write_encoded_annotations(
             synth::write::reverie_json(world, sp),
             &vocab,
             max_len,
-            &rev_dir.join(format!("REVERIE_{}.json", sp.name())),
+            &file,
         )?;
+        split_files.insert(sp.name().to_string(), file);
     }
     // One merged BBox file (DUET's `BBoxes.json` layout) rather than one file
     // per viewpoint: the evaluator reads either.
@@ -95,9 +98,8 @@ pub fn from_synth(world: &SynthWorld, dir: &Path, max_len: usize) -> Result<NavD
             (house.scan.clone(), per_vp)
         })
         .collect();
-    Ok(NavData::synth_parts(
-        conn, graphs, splits, vocab, world, objects,
-    ))
+    split_files.retain(|k, _| splits.contains_key(k));
+    NavData::synth_parts(conn, graphs, splits, split_files, vocab, world, objects)
 }
 
 /// A synthetic viewpoint's object rows with the logits cut off.

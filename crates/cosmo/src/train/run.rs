@@ -9,6 +9,11 @@
 //! - `last.*`, `best.*`     fine-tuning checkpoints (best by SR + SPL on the first eval split;
 //!                          REVERIE: its SR + SPL by goal viewpoints)
 //! - `config.toml`          the effective config
+//!
+//! A folder that holds a run is never replaced by surprise: commands claim
+//! it first ([`claim_run_folder`]): a new run refuses it, `--resume`
+//! continues it (after checking that its checkpoints load and its config
+//! is the one asked for) and `--force` deletes it and starts over.
 
 use std::path::{Path, PathBuf};
 
@@ -21,7 +26,7 @@ use vln::synth;
 use crate::error::{CosmoError, RUN_CONFIG};
 use crate::model::NavModel;
 
-use super::checkpoint::atomic_write;
+use super::checkpoint::{self, atomic_write};
 use super::data::{FilesOptions, NavData, NavItem};
 use super::evaluate::{evaluate, EvalResult};
 use super::log::JsonlLog;
@@ -34,7 +39,9 @@ use super::rng::{burn_rng_lock, purpose, DataOrder, Rng};
 use super::rollout::{rollout_og, Feedback, OgLoss};
 use super::runconfig::{RunConfig, Task};
 use super::schedule::materialize;
-use super::trainer::{run_phase, save_state, PhaseSpec, PhaseSummary, StepInfo, TrainerState};
+use super::trainer::{
+    load_phase, run_phase, save_state, PhaseSpec, PhaseSummary, StepInfo, TrainerState,
+};
 
 /// Builds the run's data by `data.source`: a synthetic world generated
 /// in-process (written to `run.out_dir/world/`), or the dataset folder
@@ -45,13 +52,11 @@ pub fn prepare(cfg: &RunConfig) -> Result<(RunConfig, NavData), CosmoError> {
     let d = &cfg.data;
     let data = match d.source.as_str() {
         "synthetic" => {
-            let world = synth::generate(&d.synth.to_synth());
-            NavData::from_synth_task(
-                &world,
-                &cfg.run.out_dir.join("world"),
-                d.max_instr_len,
-                cfg.run.task,
-            )?
+            let dir = cfg.run.out_dir.join("world");
+            let want = d.synth.to_synth();
+            check_world(&dir, &want)?;
+            let world = synth::generate(&want);
+            NavData::from_synth_task(&world, &dir, d.max_instr_len, cfg.run.task)?
         }
         "files" => {
             let dir = d.dir.as_ref().ok_or_else(|| CosmoError::Config {
@@ -80,9 +85,285 @@ pub fn prepare(cfg: &RunConfig) -> Result<(RunConfig, NavData), CosmoError> {
             })
         }
     };
+    data.check_eval_splits(&cfg.finetune.eval_splits)?;
     let mut eff = cfg.clone();
     eff.model.vocab = data.vocab.len();
     Ok((eff, data))
+}
+
+/// Refuses to write a synthetic world over the one a run folder already
+/// holds when `dir/synth.json` records other generator settings: a run (and
+/// `cosmo eval` of it) always uses the world it was trained on.
+fn check_world(dir: &Path, want: &synth::SynthConfig) -> Result<(), CosmoError> {
+    let file = dir.join("synth.json");
+    if !file.exists() {
+        return Ok(());
+    }
+    // vln's errors begin with the file's name.
+    let have = synth::write::read_config(dir).map_err(|e| CosmoError::Load {
+        file: e.to_string(),
+        detail: "cannot tell which world the run folder holds (delete its world/ to regenerate it)"
+            .into(),
+    })?;
+    let (have, want) = (
+        synth::write::config_json(&have),
+        synth::write::config_json(want),
+    );
+    let differ: Vec<(&String, &Value)> = have
+        .as_object()
+        .into_iter()
+        .flatten()
+        .filter(|(k, v)| want.get(k.as_str()) != Some(*v))
+        .collect();
+    let Some((key, _)) = differ.first() else {
+        return Ok(());
+    };
+    let list: Vec<String> = differ
+        .iter()
+        .map(|(k, v)| format!("{k} = {v} (config: {})", want[k.as_str()]))
+        .collect();
+    Err(CosmoError::Config {
+        file: file.display().to_string(),
+        key: (*key).clone(),
+        detail: format!(
+            "the run folder's world was generated with other [data.synth] settings: {}; \
+             a run keeps the world it was trained on: use the config it was trained with, \
+             or another run.out_dir",
+            list.join(", ")
+        ),
+    })
+}
+
+/// How a command treats a run folder that already holds a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Existing {
+    /// A new run: refused where one is; the text says which flags allow it.
+    Refuse(&'static str),
+    /// Continue the run from its checkpoints.
+    Resume,
+    /// Delete the old run (its files and `world/`) and start over.
+    Replace,
+}
+
+/// Checkpoints of a run, by base name (see [`checkpoint::paths`]).
+const CHECKPOINTS: [&str; 3] = ["pretrain_last", "last", "best"];
+
+/// The files a run leaves in its folder (besides `world/`) that exist.
+pub fn run_files(out: &Path) -> Vec<PathBuf> {
+    let mut all: Vec<PathBuf> = [
+        "config.toml",
+        "log.jsonl",
+        "loss.png",
+        "validation.png",
+        "val_unseen_predictions.json",
+    ]
+    .iter()
+    .map(|f| out.join(f))
+    .collect();
+    for base in CHECKPOINTS {
+        let (a, b, c) = checkpoint::paths(&out.join(base));
+        all.extend([a, b, c]);
+    }
+    all.retain(|p| p.exists());
+    all
+}
+
+fn names(files: &[PathBuf]) -> String {
+    let n: Vec<String> = files
+        .iter()
+        .filter_map(|p| p.file_name())
+        .map(|n| n.to_string_lossy().into_owned())
+        .collect();
+    n.join(", ")
+}
+
+/// The phases a run (`pretrain_only`: `cosmo pretrain`) goes through, with
+/// the base name of each one's checkpoint.
+fn phases(cfg: &RunConfig, pretrain_only: bool) -> Vec<(&'static str, &'static str)> {
+    let mut v = Vec::new();
+    if cfg.pretrain.steps > 0 {
+        v.push(("pretrain", "pretrain_last"));
+    }
+    if !pretrain_only {
+        v.push(("finetune", "last"));
+    }
+    v
+}
+
+/// The checkpoints a resumed run loads that exist (manifests read and
+/// checked); none is an error naming the folder.
+fn resumable(
+    cfg: &RunConfig,
+    pretrain_only: bool,
+) -> Result<Vec<(&'static str, PathBuf)>, CosmoError> {
+    let out = &cfg.run.out_dir;
+    let phases = phases(cfg, pretrain_only);
+    let mut found = Vec::new();
+    for (phase, name) in &phases {
+        let base = out.join(name);
+        if checkpoint::paths(&base).0.exists() {
+            checkpoint::read_manifest(&base)?;
+            found.push((*phase, base));
+        }
+    }
+    if found.is_empty() {
+        let wanted: Vec<String> = phases.iter().map(|p| format!("{}.json", p.1)).collect();
+        let files = run_files(out);
+        let next = if files.is_empty() {
+            "start the run without --resume".to_string()
+        } else {
+            format!(
+                "it holds a run stopped before its first checkpoint ({}): pass --force to start it over",
+                names(&files)
+            )
+        };
+        return Err(CosmoError::Load {
+            file: out.display().to_string(),
+            detail: format!(
+                "nothing to resume: no checkpoint ({}); {next}",
+                wanted.join(" or ")
+            ),
+        });
+    }
+    Ok(found)
+}
+
+/// Every `key = value` of a TOML table, nested keys dotted.
+fn flat(prefix: &str, t: &toml::Table, out: &mut std::collections::BTreeMap<String, String>) {
+    for (k, v) in t {
+        let key = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match v {
+            toml::Value::Table(inner) => flat(&key, inner, out),
+            v => {
+                out.insert(key, v.to_string());
+            }
+        }
+    }
+}
+
+/// Refuses to resume with a config other than the one in the run's
+/// `config.toml` (its folder and the data-derived vocab size aside).
+fn same_config(cfg: &RunConfig) -> Result<(), CosmoError> {
+    let path = cfg.run.out_dir.join("config.toml");
+    if !path.exists() {
+        return Ok(());
+    }
+    let mut old = RunConfig::from_toml_file(&path)?;
+    old.run.out_dir = cfg.run.out_dir.clone();
+    old.model.vocab = cfg.model.vocab;
+    if old == *cfg {
+        return Ok(());
+    }
+    let table = |c: &RunConfig| {
+        let mut m = std::collections::BTreeMap::new();
+        flat(
+            "",
+            &toml::from_str(&c.to_toml()).unwrap_or_default(),
+            &mut m,
+        );
+        m
+    };
+    let (was, now) = (table(&old), table(cfg));
+    let none = String::from("(unset)");
+    let keys: Vec<&String> = was
+        .keys()
+        .chain(now.keys().filter(|k| !was.contains_key(*k)))
+        .filter(|k| was.get(*k) != now.get(*k))
+        .collect();
+    let list: Vec<String> = keys
+        .iter()
+        .map(|k| {
+            let (a, b) = (was.get(*k).unwrap_or(&none), now.get(*k).unwrap_or(&none));
+            format!("{k} (run: {a}, config: {b})")
+        })
+        .collect();
+    Err(CosmoError::Config {
+        file: path.display().to_string(),
+        key: keys.first().map_or_else(String::new, |k| k.to_string()),
+        detail: format!(
+            "the run was started with another config: {}; resume with the config it was \
+             started with, or pass --force to start over",
+            list.join(", ")
+        ),
+    })
+}
+
+/// `cosmo pretrain` needs a pretraining phase.
+fn needs_pretraining(cfg: &RunConfig) -> Result<(), CosmoError> {
+    if cfg.pretrain.steps == 0 {
+        return Err(CosmoError::Config {
+            file: RUN_CONFIG.into(),
+            key: "pretrain.steps".into(),
+            detail: "expected at least 1 for `cosmo pretrain` (the demo presets set 0)".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Gets the folder of run `cfg` ready by `mode`, before anything is
+/// written: a new run refuses a folder that holds one; a resumed run needs a
+/// checkpoint to resume from (`pretrain_only`: pretraining's) and the
+/// config it was started with; a replaced run's files and world are deleted.
+pub fn claim_run_folder(
+    cfg: &RunConfig,
+    mode: Existing,
+    pretrain_only: bool,
+) -> Result<(), CosmoError> {
+    if pretrain_only {
+        needs_pretraining(cfg)?;
+    }
+    let out = &cfg.run.out_dir;
+    match mode {
+        Existing::Refuse(flags) => {
+            let files = run_files(out);
+            if !files.is_empty() {
+                return Err(CosmoError::Load {
+                    file: out.display().to_string(),
+                    detail: format!("holds a run ({}); {flags}", names(&files)),
+                });
+            }
+            Ok(())
+        }
+        Existing::Resume => {
+            resumable(cfg, pretrain_only)?;
+            same_config(cfg)
+        }
+        Existing::Replace => {
+            let err = |p: &Path, e: std::io::Error| CosmoError::Load {
+                file: p.display().to_string(),
+                detail: format!("cannot delete (--force): {e}"),
+            };
+            for f in run_files(out) {
+                std::fs::remove_file(&f).map_err(|e| err(&f, e))?;
+            }
+            let world = out.join("world");
+            if world.exists() {
+                std::fs::remove_dir_all(&world).map_err(|e| err(&world, e))?;
+            }
+            Ok(())
+        }
+    }
+}
+
+/// Loads every checkpoint a resumed run will load, as it will load them,
+/// so that a damaged or foreign one is refused before anything in the run
+/// folder is written; a folder without any is an error (nothing to resume).
+fn check_resume(cfg: &RunConfig, data: &NavData, pretrain_only: bool) -> Result<(), CosmoError> {
+    let device = train_device();
+    for (phase, base) in resumable(cfg, pretrain_only)? {
+        if phase == "pretrain" {
+            let m = pretrain_model(cfg, data, &device);
+            load_phase(&base, phase, &cfg.model, &cfg.pretrain.optim, m)?;
+        } else {
+            let m = nav_model(cfg, &device);
+            load_phase(&base, phase, &cfg.model, &cfg.finetune.optim, m)?;
+        }
+    }
+    Ok(())
 }
 
 pub struct RunOptions {
@@ -119,6 +400,34 @@ fn train_device() -> Device {
     Device::default().autodiff()
 }
 
+/// A fresh pretraining model (navigation model and heads) of the run.
+fn pretrain_model(cfg: &RunConfig, data: &NavData, device: &Device) -> PretrainModel {
+    let _rng = burn_rng_lock();
+    device.seed(Rng::stream(cfg.run.seed, purpose::INIT, 0).next_u64());
+    let m = PretrainModel::new(
+        cfg.model.init(device),
+        cfg.model.hidden,
+        cfg.model.vocab,
+        if cfg.pretrain.mrc > 0.0 {
+            data.logit_dim()
+        } else {
+            0
+        },
+        device,
+    );
+    materialize(&m);
+    m
+}
+
+/// A fresh navigation model of the run (fine-tuning without pretraining).
+fn nav_model(cfg: &RunConfig, device: &Device) -> NavModel {
+    let _rng = burn_rng_lock();
+    device.seed(Rng::stream(cfg.run.seed, purpose::INIT, 1).next_u64());
+    let m = cfg.model.init(device);
+    materialize(&m);
+    m
+}
+
 /// Pretraining; returns the navigation model (heads dropped).
 pub fn pretrain(
     cfg: &RunConfig,
@@ -136,19 +445,7 @@ pub fn pretrain(
         });
     }
     let device = train_device();
-    let model = {
-        let _rng = burn_rng_lock();
-        device.seed(Rng::stream(cfg.run.seed, purpose::INIT, 0).next_u64());
-        let m = PretrainModel::new(
-            cfg.model.init(&device),
-            cfg.model.hidden,
-            cfg.model.vocab,
-            if p.mrc > 0.0 { data.logit_dim() } else { 0 },
-            &device,
-        );
-        materialize(&m);
-        m
-    };
+    let model = pretrain_model(cfg, data, &device);
     let train = data.split("train")?;
     let mut order = DataOrder::new(cfg.run.seed, train.len());
     let spec = PhaseSpec {
@@ -235,13 +532,7 @@ pub fn finetune(
     let eval_device = Device::default();
     let model = match init {
         Some(m) => m,
-        None => {
-            let _rng = burn_rng_lock();
-            device.seed(Rng::stream(cfg.run.seed, purpose::INIT, 1).next_u64());
-            let m = cfg.model.init(&device);
-            materialize(&m);
-            m
-        }
+        None => nav_model(cfg, &device),
     };
     let train = data.split("train")?;
     let mut order = DataOrder::new(cfg.run.seed ^ 0xF1, train.len());
@@ -374,9 +665,17 @@ pub fn finetune(
     Ok((model, summary, last_evals))
 }
 
-/// Pretraining (when `pretrain.steps > 0`) then fine-tuning.
+/// Pretraining (when `pretrain.steps > 0`) then fine-tuning. A resumed run
+/// first loads the checkpoints it resumes from (an error when there are
+/// none or one is damaged), so that nothing is written before they are
+/// known good; a new run replaces the folder's config and log (see
+/// [`claim_run_folder`] for what the command line allows).
 pub fn train(cfg: &RunConfig, data: &NavData, opts: &RunOptions) -> Result<RunOutcome, CosmoError> {
     let out = &cfg.run.out_dir;
+    let resume = opts.resume && !opts.no_checkpoints;
+    if resume {
+        check_resume(cfg, data, false)?;
+    }
     std::fs::create_dir_all(out).map_err(|e| CosmoError::Load {
         file: out.display().to_string(),
         detail: e.to_string(),
@@ -385,13 +684,11 @@ pub fn train(cfg: &RunConfig, data: &NavData, opts: &RunOptions) -> Result<RunOu
     let log_path = out.join("log.jsonl");
     let mut log = if opts.no_checkpoints {
         JsonlLog::open(&log_path, Some(("", 0)))?
-    } else if opts.resume {
+    } else if resume {
         resume_log(&log_path, out)?
     } else {
-        JsonlLog::open(&log_path, Some(("", 0))).and_then(|_| {
-            atomic_write(&log_path, b"")?;
-            JsonlLog::open(&log_path, None)
-        })?
+        atomic_write(&log_path, b"")?;
+        JsonlLog::open(&log_path, None)?
     };
     let (init, pre) = if cfg.pretrain.steps > 0 {
         let (m, s) = pretrain(cfg, data, opts, &mut log)?;
@@ -421,18 +718,16 @@ fn resume_log(path: &Path, out: &Path) -> Result<JsonlLog, CosmoError> {
     JsonlLog::open(path, Some(("finetune", step_of("last"))))
 }
 
-/// Pretraining alone (`cosmo pretrain`): writes `pretrain_last.*` and the log.
+/// Pretraining alone (`cosmo pretrain`): writes `pretrain_last.*` and the
+/// log; resumed, it first loads `pretrain_last` as [`train`] does.
 pub fn pretrain_run(
     cfg: &RunConfig,
     data: &NavData,
     opts: &RunOptions,
 ) -> Result<(NavModel, PhaseSummary, PathBuf), CosmoError> {
-    if cfg.pretrain.steps == 0 {
-        return Err(CosmoError::Config {
-            file: RUN_CONFIG.into(),
-            key: "pretrain.steps".into(),
-            detail: "expected at least 1 for `cosmo pretrain` (the demo presets set 0)".into(),
-        });
+    needs_pretraining(cfg)?;
+    if opts.resume {
+        check_resume(cfg, data, true)?;
     }
     let out = &cfg.run.out_dir;
     atomic_write(&out.join("config.toml"), cfg.to_toml().as_bytes())?;

@@ -4,9 +4,12 @@
 
 use std::path::{Path, PathBuf};
 
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use vln::features::FEAT_DIM;
+use vln::synth::Split;
 
-use crate::config::NavModelConfig;
+use crate::config::{float_in, int_in, parse_table, Bound, NavModelConfig};
 use crate::error::CosmoError;
 
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq)]
@@ -242,6 +245,9 @@ pub struct RunConfig {
 
 const SECTIONS: [&str; 5] = ["run", "data", "model", "pretrain", "finetune"];
 
+/// The splits `finetune.eval_splits` may name: those with ground-truth paths.
+pub const EVAL_SPLITS: [&str; 3] = ["val_seen", "val_unseen", "train"];
+
 impl RunConfig {
     pub fn from_toml_file(path: &Path) -> Result<Self, CosmoError> {
         let file = path.display().to_string();
@@ -252,6 +258,9 @@ impl RunConfig {
         Self::from_toml_str(&text, &file)
     }
 
+    /// Parses a run config and range-checks every key ([`Self::check`]):
+    /// an unknown section or key, a value of the wrong type or outside its
+    /// range is an error naming the file and the key.
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, CosmoError> {
         let err = |key: &str, detail: String| CosmoError::Config {
             file: file.to_string(),
@@ -265,149 +274,239 @@ impl RunConfig {
                 format!("unknown section (expected one of {SECTIONS:?})"),
             ));
         }
-        fn section<T: for<'de> Deserialize<'de> + Default>(
-            root: &toml::Table,
+        let table = |name: &str| match root.get(name) {
+            None => Ok(toml::Table::new()),
+            Some(toml::Value::Table(t)) => Ok(t.clone()),
+            Some(v) => Err(err(name, format!("{v}: expected a table"))),
+        };
+        fn section<T: DeserializeOwned + Serialize + Default>(
+            user: toml::Table,
             name: &str,
             file: &str,
         ) -> Result<T, CosmoError> {
-            match root.get(name) {
-                None => Ok(T::default()),
-                Some(v) => v
-                    .clone()
-                    .try_into()
-                    .map_err(|e: toml::de::Error| CosmoError::Config {
-                        file: file.to_string(),
-                        key: name.to_string(),
-                        detail: e.message().to_string(),
-                    }),
-            }
+            let err = |key: String, detail: String| CosmoError::Config {
+                file: file.to_string(),
+                key,
+                detail,
+            };
+            let base = toml::Table::try_from(T::default())
+                .map_err(|e| err(name.to_string(), e.to_string()))?;
+            parse_table(&base, &user).map_err(|(k, d)| {
+                err(
+                    if k.is_empty() {
+                        name.to_string()
+                    } else {
+                        format!("{name}.{k}")
+                    },
+                    d,
+                )
+            })
         }
-        let model = match root.get("model") {
-            None => NavModelConfig::cosmo(),
-            Some(toml::Value::Table(t)) => NavModelConfig::from_toml_str(
-                &toml::to_string(t).map_err(|e| err("model", e.to_string()))?,
-                file,
-            )?,
-            Some(_) => return Err(err("model", "expected a table".into())),
-        };
         let cfg = RunConfig {
-            run: section(&root, "run", file)?,
-            data: section(&root, "data", file)?,
-            model,
-            pretrain: section(&root, "pretrain", file)?,
-            finetune: section(&root, "finetune", file)?,
+            run: section(table("run")?, "run", file)?,
+            data: section(table("data")?, "data", file)?,
+            model: NavModelConfig::from_table(table("model")?, file)?,
+            pretrain: section(table("pretrain")?, "pretrain", file)?,
+            finetune: section(table("finetune")?, "finetune", file)?,
         };
-        cfg.check().map_err(|(k, d)| err(k, d))?;
+        cfg.check().map_err(|(k, d)| err(&k, d))?;
         Ok(cfg)
     }
 
-    /// Cross-field checks: (key, what was expected).
-    pub fn check(&self) -> Result<(), (&'static str, String)> {
-        if !["synthetic", "files"].contains(&self.data.source.as_str()) {
-            return Err((
-                "data.source",
-                format!(
-                    "expected \"synthetic\" or \"files\", got \"{}\"",
-                    self.data.source
-                ),
-            ));
+    /// Every key against its allowed range, and the keys against each other:
+    /// Err((key, "`value` is outside `range`" or what else was expected)).
+    /// Upper bounds catch typos; they sit far above any real run.
+    pub fn check(&self) -> Result<(), (String, String)> {
+        let bad = |key: &str, detail: String| Err((key.to_string(), detail));
+        let int = |key: &str, v: u64, lo: u64, hi: u64| {
+            int_in(v, lo, hi, "").map_err(|d| (key.to_string(), d))
+        };
+        let float = |key: &str, v: f64, lo: Bound, hi: Bound| {
+            float_in(v, lo, hi).map_err(|d| (key.to_string(), d))
+        };
+        let at_least_0 = (Bound::Closed(0.0), Bound::Open(f64::INFINITY));
+        self.model
+            .check()
+            .map_err(|(k, d)| (format!("model.{k}"), d))?;
+        if self.run.out_dir.as_os_str().is_empty() {
+            return bad("run.out_dir", "\"\": expected a folder path".into());
         }
-        if self.data.source == "files" && self.data.dir.is_none() {
-            return Err((
+        let d = &self.data;
+        if !["synthetic", "files"].contains(&d.source.as_str()) {
+            return bad(
+                "data.source",
+                format!("expected \"synthetic\" or \"files\", got \"{}\"", d.source),
+            );
+        }
+        let synthetic = d.source == "synthetic";
+        if !synthetic && d.dir.is_none() {
+            return bad(
                 "data.dir",
                 "a dataset folder is required when data.source = \"files\"".into(),
-            ));
+            );
         }
-        if let Some(d) = self.data.feature_dim {
-            if self.data.source == "files" && d != self.model.feat_dim {
-                return Err((
+        if let Some(f) = d.feature_dim {
+            int("data.feature_dim", f as u64, 1, FEAT_DIM as u64)?;
+            if !synthetic && f != self.model.feat_dim {
+                return bad(
                     "model.feat_dim",
                     format!(
-                        "{} but data.feature_dim = {d}: expected them equal",
+                        "{} but data.feature_dim = {f}: expected them equal",
                         self.model.feat_dim
                     ),
-                ));
+                );
             }
         }
-        if self.data.source == "synthetic" && self.data.synth.feature_dim != self.model.feat_dim {
-            return Err((
-                "model.feat_dim",
-                format!(
-                    "expected data.synth.feature_dim = {}",
-                    self.data.synth.feature_dim
-                ),
-            ));
-        }
-        if self.data.max_instr_len < 3 || self.data.max_instr_len > self.model.max_positions {
-            return Err((
-                "data.max_instr_len",
-                format!(
-                    "expected 3..={} (the model's max_positions)",
-                    self.model.max_positions
-                ),
-            ));
-        }
-        for (k, b) in [
-            ("pretrain.batch", self.pretrain.batch),
-            ("finetune.batch", self.finetune.batch),
+        let s = &d.synth;
+        for (key, v, lo, hi) in [
+            ("data.synth.houses", s.houses, 1, 100_000),
+            ("data.synth.feature_dim", s.feature_dim, 1, 65_536),
+            ("data.synth.logit_dim", s.logit_dim, 0, 65_536),
+            ("data.synth.train_paths", s.train_paths, 1, 100_000),
+            ("data.synth.val_seen_paths", s.val_seen_paths, 0, 100_000),
+            ("data.synth.unseen_paths", s.unseen_paths, 0, 100_000),
+            (
+                "data.synth.instructions_per_path",
+                s.instructions_per_path,
+                1,
+                100,
+            ),
         ] {
-            if b == 0 {
-                return Err((k, "expected at least 1".into()));
+            int(key, v as u64, lo, hi)?;
+        }
+        float(
+            "data.synth.unseen_fraction",
+            s.unseen_fraction,
+            Bound::Closed(0.0),
+            Bound::Open(1.0),
+        )?;
+        if synthetic {
+            if s.feature_dim != self.model.feat_dim {
+                return bad(
+                    "model.feat_dim",
+                    format!(
+                        "{}: expected data.synth.feature_dim = {}",
+                        self.model.feat_dim, s.feature_dim
+                    ),
+                );
+            }
+            let houses = vln::synth::house_splits(&s.to_synth());
+            let count = |sp: vln::synth::Split| houses.iter().filter(|h| **h == sp).count();
+            let (train, unseen) = (count(Split::Train), count(Split::ValUnseen));
+            if train == 0 {
+                return bad(
+                    "data.synth.unseen_fraction",
+                    format!(
+                        "{} holds out {unseen} + {} of the {} houses for val_unseen and test, leaving none for training",
+                        s.unseen_fraction,
+                        count(Split::Test),
+                        s.houses
+                    ),
+                );
+            }
+            for split in &self.finetune.eval_splits {
+                let empty = match split.as_str() {
+                    "val_seen" if s.val_seen_paths == 0 => Some("data.synth.val_seen_paths = 0"),
+                    "val_unseen" if unseen == 0 => {
+                        Some("no house is held out for it (data.synth.houses < 3)")
+                    }
+                    "val_unseen" if s.unseen_paths == 0 => Some("data.synth.unseen_paths = 0"),
+                    _ => None,
+                };
+                if let Some(why) = empty {
+                    return bad(
+                        "finetune.eval_splits",
+                        format!("the synthetic world's {split} split would be empty: {why}"),
+                    );
+                }
             }
         }
+        int(
+            "data.max_instr_len",
+            d.max_instr_len as u64,
+            3,
+            self.model.max_positions as u64,
+        )
+        .map_err(|(k, e)| {
+            (
+                k,
+                format!("{e} (at least [CLS] word [SEP], at most model.max_positions)"),
+            )
+        })?;
         let p = &self.pretrain;
-        if p.steps > 0 && p.mix().iter().all(|w| *w <= 0.0) {
-            return Err((
-                "pretrain",
-                "at least one of mlm, mrc, sap, og needs a positive ratio".into(),
-            ));
-        }
-        if p.mix().iter().any(|w| *w < 0.0 || !w.is_finite()) {
-            return Err(("pretrain", "mix ratios must be finite and >= 0".into()));
-        }
-        if p.og > 0.0 && !self.model.og_head {
-            return Err((
-                "pretrain.og",
-                "the OG task needs model.og_head = true".into(),
-            ));
-        }
-        if p.og > 0.0 && self.run.task != Task::Reverie {
-            return Err((
-                "pretrain.og",
-                "the OG task needs REVERIE data: set run.task = \"reverie\"".into(),
-            ));
-        }
-        if self.run.task == Task::Reverie && !self.model.og_head {
-            return Err((
-                "model.og_head",
-                "REVERIE runs ground objects: expected model.og_head = true".into(),
-            ));
-        }
         let f = &self.finetune;
+        for (phase, batch, o) in [
+            ("pretrain", p.batch, &p.optim),
+            ("finetune", f.batch, &f.optim),
+        ] {
+            int(&format!("{phase}.batch"), batch as u64, 1, 65_536)?;
+            let key = |k: &str| format!("{phase}.optim.{k}");
+            float(&key("lr"), o.lr, Bound::Open(0.0), Bound::Closed(1.0))?;
+            float(
+                &key("weight_decay"),
+                o.weight_decay,
+                Bound::Closed(0.0),
+                Bound::Closed(1.0),
+            )?;
+            float(&key("grad_clip"), o.grad_clip, at_least_0.0, at_least_0.1)?;
+        }
         for (key, w) in [
+            ("pretrain.mlm", p.mlm),
+            ("pretrain.mrc", p.mrc),
+            ("pretrain.sap", p.sap),
+            ("pretrain.og", p.og),
             ("finetune.teacher_weight", f.teacher_weight),
             ("finetune.sample_weight", f.sample_weight),
             ("finetune.og_weight", f.og_weight),
         ] {
-            if w < 0.0 || !w.is_finite() {
-                return Err((key, "expected a finite value >= 0".into()));
-            }
+            float(key, w, at_least_0.0, at_least_0.1)?;
         }
-        if f.steps > 0 && f.teacher_weight <= 0.0 && f.sample_weight <= 0.0 {
-            return Err((
+        if p.steps > 0 && p.mix().iter().all(|w| *w == 0.0) {
+            return bad(
+                "pretrain",
+                "at least one of mlm, mrc, sap, og needs a positive ratio".into(),
+            );
+        }
+        if p.og > 0.0 && !self.model.og_head {
+            return bad(
+                "pretrain.og",
+                "the OG task needs model.og_head = true".into(),
+            );
+        }
+        if p.og > 0.0 && self.run.task != Task::Reverie {
+            return bad(
+                "pretrain.og",
+                "the OG task needs REVERIE data: set run.task = \"reverie\"".into(),
+            );
+        }
+        if self.run.task == Task::Reverie && !self.model.og_head {
+            return bad(
+                "model.og_head",
+                "REVERIE runs ground objects: expected model.og_head = true".into(),
+            );
+        }
+        if f.steps > 0 && f.teacher_weight == 0.0 && f.sample_weight == 0.0 {
+            return bad(
                 "finetune",
                 "at least one of teacher_weight, sample_weight needs to be positive".into(),
-            ));
+            );
         }
-        if f.max_actions == 0 {
-            return Err(("finetune.max_actions", "expected at least 1".into()));
+        int("finetune.max_actions", f.max_actions as u64, 1, 1_000)?;
+        if f.eval_splits.is_empty() {
+            return bad(
+                "finetune.eval_splits",
+                format!("[]: expected at least one of {EVAL_SPLITS:?} (the first selects best.*)"),
+            );
         }
-        for s in &self.finetune.eval_splits {
-            if !["val_seen", "val_unseen", "train", "test"].contains(&s.as_str()) {
-                return Err((
+        for (k, split) in f.eval_splits.iter().enumerate() {
+            if !EVAL_SPLITS.contains(&split.as_str()) {
+                return bad(
                     "finetune.eval_splits",
-                    format!("unknown split `{s}` (expected val_seen, val_unseen, train)"),
-                ));
+                    format!("unknown split `{split}` (expected one of {EVAL_SPLITS:?}: splits with ground truth)"),
+                );
+            }
+            if f.eval_splits[..k].contains(split) {
+                return bad("finetune.eval_splits", format!("`{split}` is listed twice"));
             }
         }
         Ok(())

@@ -52,6 +52,7 @@ pub struct StepInfo {
 
 /// Trainer state stored in each checkpoint's manifest.
 #[derive(Serialize, Deserialize, Clone, Debug, Default)]
+#[serde(deny_unknown_fields)]
 pub struct TrainerState {
     pub phase: String,
     /// Steps done.
@@ -103,23 +104,8 @@ where
     let mut resumed_from = None;
     if let (true, Some(base)) = (resume, &spec.checkpoint) {
         if checkpoint::paths(base).0.exists() {
-            let loaded = checkpoint::load(base, Some(spec.model_config), model, Some(optim))?;
-            let st: TrainerState =
-                serde_json::from_value(loaded.manifest.state.clone()).map_err(|e| {
-                    CosmoError::Load {
-                        file: checkpoint::paths(base).0.display().to_string(),
-                        detail: format!("malformed trainer state: {e}"),
-                    }
-                })?;
-            if st.phase != spec.phase {
-                return Err(CosmoError::Config {
-                    file: checkpoint::paths(base).0.display().to_string(),
-                    key: "state.phase".into(),
-                    detail: format!("expected a {} checkpoint, found {}", spec.phase, st.phase),
-                });
-            }
-            model = loaded.model;
-            optim = loaded.optimizer.expect("optimizer requested");
+            let (m, o, st) = load_phase(base, spec.phase, spec.model_config, spec.optim, model)?;
+            (model, optim) = (m, o);
             resumed_from = Some(st.step);
             state = st;
         }
@@ -193,6 +179,34 @@ where
         resumed_from,
     };
     Ok((model, state, summary))
+}
+
+/// Loads the checkpoint `base` of `phase` into `model` (freshly built) with
+/// a fresh optimizer, as a resumed phase does: refused when damaged, written
+/// for another model config or by another phase.
+pub fn load_phase<M: ModuleSnapshot>(
+    base: &Path,
+    phase: &str,
+    model_config: &NavModelConfig,
+    optim: &OptimSection,
+    model: M,
+) -> Result<(M, burn::optim::ModuleOptimizer, TrainerState), CosmoError> {
+    let file = checkpoint::paths(base).0.display().to_string();
+    let loaded = checkpoint::load(base, Some(model_config), model, Some(adamw(optim)))?;
+    let st: TrainerState =
+        serde_json::from_value(loaded.manifest.state.clone()).map_err(|e| CosmoError::Load {
+            file: file.clone(),
+            detail: format!("malformed trainer state: {e}"),
+        })?;
+    if st.phase != phase {
+        return Err(CosmoError::Config {
+            file,
+            key: "state.phase".into(),
+            detail: format!("expected a {phase} checkpoint, found {}", st.phase),
+        });
+    }
+    let optim = loaded.optimizer.expect("optimizer requested");
+    Ok((loaded.model, optim, st))
 }
 
 pub fn save_state<M: ModuleSnapshot>(

@@ -1,6 +1,107 @@
-//! Helpers shared by the training test files (each includes this module).
+//! Helpers shared by the test files (each includes this module and uses
+//! some of it).
+#![allow(dead_code)]
 
 use std::path::PathBuf;
+
+use cosmo::train::data::NavData;
+use cosmo::train::evaluate::EvalResult;
+
+/// max |a - b| over equal-length slices (0 if empty), or NaN if any
+/// difference is NaN: a fold with `f32::max` skips NaN, so a NaN output
+/// would pass every tolerance.
+pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len(), "length mismatch");
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, |m, d| {
+            if m.is_nan() || d.is_nan() {
+                f32::NAN
+            } else {
+                m.max(d)
+            }
+        })
+}
+
+#[test]
+fn max_abs_diff_is_the_largest_difference() {
+    assert_eq!(max_abs_diff(&[1.0, -2.0, 3.0], &[1.5, 1.0, 3.0]), 3.0);
+    assert_eq!(max_abs_diff(&[], &[]), 0.0);
+}
+
+#[test]
+fn a_nan_anywhere_makes_the_difference_nan() {
+    let want = [0.0f32; 3];
+    for i in 0..3 {
+        let mut got = want;
+        got[i] = f32::NAN;
+        assert!(max_abs_diff(&got, &want).is_nan(), "NaN at {i}");
+    }
+    let inf = [f32::INFINITY];
+    assert!(
+        max_abs_diff(&inf, &inf).is_nan(),
+        "two infinities do not agree"
+    );
+}
+
+#[test]
+#[should_panic(expected = "off by NaN")]
+fn a_nan_output_fails_a_tolerance() {
+    let d = max_abs_diff(&[1.0, f32::NAN, 3.0], &[1.0, 2.0, 3.0]);
+    assert!(d < 1e-5, "off by {d}");
+}
+
+/// Checks an R2R evaluation's SR, OSR, SPL (x100), NE and TL (metres)
+/// against the same means recounted from its predictions by their
+/// definitions (Anderson et al. 2018): NE is the shortest-path distance from
+/// the last viewpoint to the path's end, success is NE < 3 m, oracle success
+/// is some viewpoint within 3 m, SPL is success x reference length /
+/// max(length taken, reference length).
+pub fn assert_r2r_means_recounted(data: &NavData, ev: &EvalResult) {
+    let items = data.split(&ev.split).unwrap();
+    assert_eq!(
+        ev.predictions.len(),
+        items.len(),
+        "one prediction per episode"
+    );
+    let mut sums = [0f64; 5];
+    for it in items {
+        let pred = ev.predictions.iter().find(|p| p.instr_id == it.instr_id);
+        let g = &data.graphs[&it.scan];
+        let vps: Vec<usize> = pred
+            .expect("a prediction for each episode")
+            .viewpoints()
+            .iter()
+            .map(|vp| g.index_of(vp).unwrap())
+            .collect();
+        let length = |p: &[usize]| p.windows(2).map(|w| g.distance(w[0], w[1])).sum::<f64>();
+        let goal = *it.path.last().unwrap();
+        let ne = g.distance(*vps.last().unwrap(), goal);
+        let success = f64::from(ne < 3.0);
+        let oracle = f64::from(vps.iter().any(|&v| g.distance(v, goal) < 3.0));
+        let (tl, reference) = (length(&vps), length(&it.path));
+        let spl = success * reference / tl.max(reference);
+        for (sum, x) in sums.iter_mut().zip([success, oracle, spl, ne, tl]) {
+            *sum += x;
+        }
+    }
+    let n = items.len() as f64;
+    let m = &ev.means;
+    for (name, got, sum, scale) in [
+        ("SR", m.sr, sums[0], 100.0),
+        ("OSR", m.osr, sums[1], 100.0),
+        ("SPL", m.spl, sums[2], 100.0),
+        ("NE", m.ne, sums[3], 1.0),
+        ("TL", m.tl, sums[4], 1.0),
+    ] {
+        let want = scale * sum / n;
+        assert!(
+            (got - want).abs() < 1e-9,
+            "{name}: evaluator {got}, recounted {want}"
+        );
+    }
+}
 
 /// A fresh, empty temp folder, removed when dropped (also when the test
 /// panics). `name` must be unique within its test file; the process id keeps

@@ -8,6 +8,7 @@ use std::path::Path;
 use serde::Deserialize;
 use serde_json::Value;
 
+use crate::graph::ScanGraph;
 use crate::{Error, Result};
 
 #[derive(Deserialize)]
@@ -95,4 +96,25 @@ impl Obj2Vps {
     pub fn is_empty(&self) -> bool {
         self.map.is_empty()
     }
+}
+
+/// Graph indices of object `obj`'s goal viewpoints `goals`. A goal that the
+/// scan's graph lacks is an error naming it, never dropped (the episode
+/// would score SR 0 with no word why).
+pub fn goal_indices(
+    g: &ScanGraph,
+    obj: &str,
+    goals: &[String],
+) -> std::result::Result<Vec<usize>, String> {
+    goals
+        .iter()
+        .map(|v| {
+            g.index_of(v).ok_or_else(|| {
+                format!(
+                    "goal viewpoint {v} of object {obj} (BBox annotations) is not in scan {}",
+                    g.scan()
+                )
+            })
+        })
+        .collect()
 }

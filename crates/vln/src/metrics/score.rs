@@ -220,7 +220,7 @@ fn score_one(
                         item.scan
                     )
                 })?;
-            let goals: Vec<usize> = goals.iter().filter_map(|v| g.index_of(v)).collect();
+            let goals = super::bbox::goal_indices(g, obj, goals)?;
             let hit = p.pred_obj_id.as_deref() == Some(obj);
             ItemScores::Reverie(reverie_item(g, &traj, &reference, &goals, hit))
         }

@@ -89,37 +89,46 @@ fn read(path: &Path) -> Result<Option<Value>> {
     }
 }
 
+/// A JSON array of strings, or `None` for anything else.
+fn strings(v: &Value) -> Option<Vec<&str>> {
+    v.as_array()?.iter().map(Value::as_str).collect()
+}
+
 fn path_stats(conn: &Connectivity, files: &[PathBuf]) -> Result<PathStats> {
     let (mut edges, mut metres, mut words) = (vec![], vec![], vec![]);
     for f in files {
-        let Some(Value::Array(items)) = read(f)? else {
-            continue;
+        let items = match read(f)? {
+            None => continue,
+            Some(Value::Array(items)) => items,
+            Some(_) => {
+                return Err(Error::invalid(
+                    f,
+                    "top level",
+                    "expected an array of annotation items",
+                ))
+            }
         };
         for (k, it) in items.iter().enumerate() {
-            let bad = |key: &str| {
-                Error::invalid(
-                    f,
-                    format!("[{k}].{key}"),
-                    "expected as in the R2R/REVERIE format",
-                )
+            let bad = |key: &str, expected: &str| {
+                Error::invalid(f, format!("[{k}].{key}"), format!("expected {expected}"))
             };
-            let scan = it["scan"].as_str().ok_or_else(|| bad("scan"))?;
-            let path: Vec<&str> = it["path"]
-                .as_array()
-                .ok_or_else(|| bad("path"))?
-                .iter()
-                .filter_map(Value::as_str)
-                .collect();
+            let scan = it["scan"]
+                .as_str()
+                .ok_or_else(|| bad("scan", "a scan id"))?;
+            let path = strings(&it["path"])
+                .filter(|p| !p.is_empty())
+                .ok_or_else(|| bad("path", "a non-empty list of viewpoint ids"))?;
+            let instructions = strings(&it["instructions"])
+                .ok_or_else(|| bad("instructions", "a list of instruction texts"))?;
             let g = conn.scan(scan)?;
             let ix: Vec<usize> = path.iter().map(|v| g.require(v)).collect::<Result<_>>()?;
             edges.push((ix.len() - 1) as f64);
             metres.push(ix.windows(2).map(|w| g.distance(w[0], w[1])).sum());
-            for ins in it["instructions"]
-                .as_array()
-                .ok_or_else(|| bad("instructions"))?
-            {
-                words.push(ins.as_str().unwrap_or("").split_whitespace().count() as f64);
-            }
+            words.extend(
+                instructions
+                    .iter()
+                    .map(|ins| ins.split_whitespace().count() as f64),
+            );
         }
     }
     Ok(PathStats {
