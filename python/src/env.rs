@@ -24,9 +24,10 @@ use vln::env::{Episode, EpisodeSpec, NavEnv};
 use vln::expert::Action;
 use vln::geometry::Candidate;
 use vln::graph::Connectivity;
-use vln::preds::{official_obj_id, Prediction};
+use vln::preds::{official_json, Prediction};
 
 use crate::error::{data_error, NotFoundError, Result};
+use crate::score::json_to_py;
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Env>()
@@ -222,27 +223,16 @@ fn item_of_dict(k: usize, d: &Bound<'_, PyAny>) -> Result<Item> {
     })
 }
 
-fn official_dict<'py>(py: Python<'py>, p: &Prediction) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("instr_id", &p.instr_id)?;
-    let traj = PyList::empty(py);
-    for t in &p.trajectory {
-        let row = PyList::empty(py);
-        row.append(&t.viewpoint)?;
-        row.append(t.heading.unwrap_or(0.0))?;
-        row.append(t.elevation.unwrap_or(0.0))?;
-        traj.append(row)?;
-    }
-    d.set_item("trajectory", traj)?;
-    if let Some(o) = &p.pred_obj_id {
-        // As `vln::preds::write_official` writes it: an id that is exactly a
-        // number's decimal form is that number, anything else ("007") text.
-        match official_obj_id(o) {
-            serde_json::Value::Number(n) => d.set_item("predObjId", n.as_i64())?,
-            _ => d.set_item("predObjId", o)?,
-        }
-    }
-    Ok(d)
+/// A prediction as Python sees the official format: the row
+/// `vln::preds::write_official` writes, as a dict.
+fn official_dict<'py>(py: Python<'py>, p: &Prediction) -> PyResult<Bound<'py, PyAny>> {
+    let row = official_json(p).map_err(|e| {
+        PyValueError::new_err(format!(
+            "{}: cannot convert the prediction: {e}",
+            p.instr_id
+        ))
+    })?;
+    json_to_py(py, &row)
 }
 
 fn observation<'py>(py: Python<'py>, item: &Item, ep: &Episode) -> PyResult<Bound<'py, PyDict>> {

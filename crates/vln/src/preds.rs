@@ -159,27 +159,34 @@ pub fn official_obj_id(id: &str) -> Value {
     }
 }
 
+fn official(p: &Prediction) -> Official<'_> {
+    Official {
+        instr_id: &p.instr_id,
+        trajectory: p
+            .trajectory
+            .iter()
+            .map(|t| {
+                (
+                    t.viewpoint.as_str(),
+                    t.heading.unwrap_or(0.0),
+                    t.elevation.unwrap_or(0.0),
+                )
+            })
+            .collect(),
+        pred_obj_id: p.pred_obj_id.as_deref().map(official_obj_id),
+    }
+}
+
+/// One prediction as a row of the official submission format, the row
+/// [`write_official`] writes (for callers that hand JSON on, e.g. Python).
+pub fn official_json(p: &Prediction) -> serde_json::Result<Value> {
+    serde_json::to_value(official(p))
+}
+
 /// Writes predictions in the official submission format (missing headings
 /// and elevations are written as 0). Numeric object ids stay numbers.
 pub fn write_official(file: &Path, preds: &[Prediction]) -> Result<()> {
-    let rows: Vec<Official> = preds
-        .iter()
-        .map(|p| Official {
-            instr_id: &p.instr_id,
-            trajectory: p
-                .trajectory
-                .iter()
-                .map(|t| {
-                    (
-                        t.viewpoint.as_str(),
-                        t.heading.unwrap_or(0.0),
-                        t.elevation.unwrap_or(0.0),
-                    )
-                })
-                .collect(),
-            pred_obj_id: p.pred_obj_id.as_deref().map(official_obj_id),
-        })
-        .collect();
+    let rows: Vec<Official> = preds.iter().map(official).collect();
     let bytes = serde_json::to_vec(&rows).map_err(|e| Error::json(file, e))?;
     write_atomic(file, &bytes)
 }
