@@ -6,7 +6,7 @@ use pyo3::exceptions::{PyFileExistsError, PyNotADirectoryError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use vln::features::{FEAT_DIM, LOGIT_DIM};
-use vln::synth::write::{write_world, WriteSummary};
+use vln::synth::write::{out_dir_state, write_world, OutDir, WriteSummary};
 use vln::synth::{generate, Split, SynthConfig};
 use vln::tokenizer::InstrTokenizer;
 
@@ -16,16 +16,19 @@ use crate::error::Result;
 fn check_out(out: &Path, force: bool) -> PyResult<()> {
     let shown = out.display().to_string();
     // Python appends the path itself: "[Errno 17] <msg>: '<path>'".
-    if out.exists() && !out.is_dir() {
-        let msg = "exists and is not a folder";
-        return Err(PyNotADirectoryError::new_err((20, msg, shown)));
+    match out_dir_state(out) {
+        OutDir::NotAFolder => Err(PyNotADirectoryError::new_err((
+            20,
+            "exists and is not a folder",
+            shown,
+        ))),
+        OutDir::Used if !force => Err(PyFileExistsError::new_err((
+            17,
+            "folder is not empty; pass force=True to write into it",
+            shown,
+        ))),
+        _ => Ok(()),
     }
-    let used = std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some());
-    if used && !force {
-        let msg = "folder is not empty; pass force=True to write into it";
-        return Err(PyFileExistsError::new_err((17, msg, shown)));
-    }
-    Ok(())
 }
 
 /// `{split: value}` for the four splits, in order.

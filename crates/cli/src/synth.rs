@@ -7,7 +7,8 @@ use anyhow::bail;
 use vln::graph::Connectivity;
 
 use vln::synth::stats::{dataset_stats, table, DataPaths};
-use vln::synth::{generate, write::write_world, SynthConfig};
+use vln::synth::write::{out_dir_state, write_world, OutDir};
+use vln::synth::{generate, SynthConfig};
 use vln::tokenizer::InstrTokenizer;
 
 #[derive(clap::Args)]
@@ -49,17 +50,14 @@ pub struct Args {
 /// Refuses an existing file, or a folder with anything in it unless `force`
 /// (the rule and wording of the Python `cosmo.synth`).
 fn check_out(out: &Path, force: bool) -> anyhow::Result<()> {
-    if out.exists() && !out.is_dir() {
-        bail!("{}: exists and is not a folder", out.display());
-    }
-    let used = std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some());
-    if used && !force {
-        bail!(
+    match out_dir_state(out) {
+        OutDir::NotAFolder => bail!("{}: exists and is not a folder", out.display()),
+        OutDir::Used if !force => bail!(
             "{}: folder is not empty; pass --force to write into it",
             out.display()
-        );
+        ),
+        _ => Ok(()),
     }
-    Ok(())
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {

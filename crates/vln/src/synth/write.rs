@@ -242,6 +242,28 @@ fn readme(world: &SynthWorld, s: &WriteSummary) -> String {
     t
 }
 
+/// What an output folder for [`write_world`] holds: writing into a used
+/// folder would mix two worlds, so callers refuse it without `--force`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutDir {
+    /// Missing or empty.
+    Free,
+    /// Exists and is not a folder.
+    NotAFolder,
+    /// A folder with something in it.
+    Used,
+}
+
+pub fn out_dir_state(out: &Path) -> OutDir {
+    if out.exists() && !out.is_dir() {
+        OutDir::NotAFolder
+    } else if std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some()) {
+        OutDir::Used
+    } else {
+        OutDir::Free
+    }
+}
+
 /// Writes the whole folder. Feature files follow DUET's layout, which fixes
 /// the width at 768 (+1000 logits); other widths are for in-process use.
 ///
