@@ -76,8 +76,7 @@ impl From<vln::Error> for Error {
                     _ => PyOSError::new_err(msg),
                 }
             }
-            vln::Error::Json { path, .. } => data_error(&path.display().to_string(), "", msg),
-            vln::Error::Invalid { path, key, .. } => {
+            vln::Error::Json { path, key, .. } | vln::Error::Invalid { path, key, .. } => {
                 data_error(&path.display().to_string(), key, msg)
             }
             vln::Error::NotFound { .. } => NotFoundError::new_err(msg),

@@ -284,9 +284,9 @@ class TestScoreErrors:
     def test_invalid_json_file(self, world, tmp_path):
         f = tmp_path / "preds.json"
         f.write_text("[{")
-        with pytest.raises(cosmo.DataError, match=f"^{re.escape(f'{f}: invalid JSON: ')}") as e:
+        with pytest.raises(cosmo.DataError, match=f"^{re.escape(f'{f}: invalid JSON at `[0]`: EOF')}") as e:
             cosmo.score(*r2r_args(world), f)
-        assert e.value.path == str(f)
+        assert (e.value.path, e.value.key) == (str(f), "[0]")
 
     def test_missing_prediction_file(self, world, tmp_path):
         f = tmp_path / "absent.json"

@@ -95,7 +95,7 @@ pub fn load_episodes(task: Task, file: &Path) -> Result<Vec<Episode>> {
 
 /// Parses annotation text; `file` names the source in errors.
 pub fn parse_episodes(task: Task, file: &Path, text: &str) -> Result<Vec<Episode>> {
-    let raw: Vec<RawEpisode> = serde_json::from_str(text).map_err(|e| Error::json(file, e))?;
+    let raw: Vec<RawEpisode> = crate::error::parse_json(file, text)?;
     let mut seen = std::collections::HashSet::new();
     raw.into_iter()
         .enumerate()

@@ -19,6 +19,10 @@ use crate::{Error, Result};
 /// Sentinel in the shortest-path tree for "no parent" (root or unreachable).
 const NO_PARENT: u32 = u32::MAX;
 
+/// Largest position coordinate a connectivity file may hold (metres; the
+/// Matterport houses span tens of metres).
+const MAX_COORD: f64 = 1e6;
+
 /// One node given to [`ScanGraph::build`].
 #[derive(Debug, Clone)]
 pub struct NodeSpec {
@@ -217,14 +221,23 @@ pub(crate) struct RawViewpoint {
     pub height: Option<f64>,
 }
 
-/// Parses a connectivity file and checks its shape (16-number finite poses,
-/// one `unobstructed` / `visible` flag per viewpoint, symmetric
-/// `unobstructed`); every viewpoint is kept, in file order.
+/// Parses a connectivity file and checks its shape (unique ids, 16-number
+/// finite poses, one `unobstructed` / `visible` flag per viewpoint,
+/// symmetric `unobstructed`); every viewpoint is kept, in file order.
 pub(crate) fn parse_connectivity(path: &Path, text: &str) -> Result<Vec<RawViewpoint>> {
-    let raw: Vec<RawViewpoint> = serde_json::from_str(text).map_err(|e| Error::json(path, e))?;
+    let raw: Vec<RawViewpoint> = crate::error::parse_json(path, text)?;
     let n = raw.len();
+    let mut first = HashMap::with_capacity(n);
     for (i, v) in raw.iter().enumerate() {
         let key = |field: &str| format!("viewpoint {} (#{i}) field {field}", v.image_id);
+        // Excluded viewpoints too: MatterSim indexes every one by id.
+        if let Some(j) = first.insert(v.image_id.as_str(), i) {
+            return Err(Error::invalid(
+                path,
+                key("image_id"),
+                format!("duplicate viewpoint id (also #{j}): expected unique ids"),
+            ));
+        }
         if v.pose.len() != 16 {
             return Err(Error::invalid(
                 path,
@@ -234,6 +247,18 @@ pub(crate) fn parse_connectivity(path: &Path, text: &str) -> Result<Vec<RawViewp
         }
         if v.pose.iter().any(|x| !x.is_finite()) {
             return Err(Error::invalid(path, key("pose"), "expected finite numbers"));
+        }
+        // Beyond this, squared distances overflow (infinite edge lengths)
+        // and float32 positions (MatterSim) become infinite.
+        if let Some(x) = [v.pose[3], v.pose[7], v.pose[11]]
+            .into_iter()
+            .find(|x| x.abs() > MAX_COORD)
+        {
+            return Err(Error::invalid(
+                path,
+                key("pose"),
+                format!("position coordinate {x:e}: expected metres within ±{MAX_COORD:e}"),
+            ));
         }
         if v.unobstructed.len() != n {
             return Err(Error::invalid(

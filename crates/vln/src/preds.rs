@@ -82,7 +82,7 @@ fn parse_step(file: &Path, id: &str, k: usize, v: &Value, out: &mut Vec<TrajPoin
 
 /// Parses prediction text in either format; `file` names it in errors.
 pub fn parse_predictions(file: &Path, text: &str) -> Result<Vec<Prediction>> {
-    let raw: Vec<Value> = serde_json::from_str(text).map_err(|e| Error::json(file, e))?;
+    let raw: Vec<Value> = crate::error::parse_json(file, text)?;
     predictions_from_json(file, &raw)
 }
 

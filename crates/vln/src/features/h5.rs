@@ -61,10 +61,19 @@ impl H5File {
         }
         let file = guarded(path, "superblock", || hdf5_pure::File::open_streaming(path))?;
         let names = guarded(path, "/", || file.root().datasets())?;
-        let keys = names
+        let keys: HashSet<String> = names
             .into_iter()
             .map(|k| k.trim_start_matches('/').to_string())
             .collect();
+        // HDF5 names are never empty; an empty one is a damaged link, and an
+        // error about it could name no key.
+        if keys.contains("") {
+            return Err(Error::invalid(
+                path,
+                "/",
+                "a root dataset has an empty name: corrupted file",
+            ));
+        }
         Ok(H5File {
             path: path.to_path_buf(),
             file,
@@ -96,11 +105,18 @@ impl H5File {
     }
 
     /// Reads dataset `key` as row-major f32 values, returning (values, rows,
-    /// cols). float64 is narrowed to float32 (exact for values that are
+    /// cols). `check_shape(rows, cols)` vets the stored shape before any
+    /// data is read (Err: what was expected): a damaged shape can claim
+    /// exabytes, and the reader allocates the whole table up front.
+    /// float64 is narrowed to float32 (exact for values that are
     /// float32-representable, as features written from float32 tensors are).
     /// Non-finite values are rejected: no real feature holds them, so they
     /// mean a damaged file.
-    pub fn read_rows(&self, key: &str) -> Result<(Vec<f32>, usize, usize)> {
+    pub fn read_rows(
+        &self,
+        key: &str,
+        check_shape: impl FnOnce(usize, usize) -> std::result::Result<(), String>,
+    ) -> Result<(Vec<f32>, usize, usize)> {
         let ds = self.dataset(key)?;
         let shape = guarded(&self.path, key, || ds.shape())?;
         let [rows, cols] = shape[..] else {
@@ -111,6 +127,9 @@ impl H5File {
             ));
         };
         let (rows, cols) = (rows as usize, cols as usize);
+        check_shape(rows, cols).map_err(|msg| {
+            Error::invalid(&self.path, key, format!("shape ({rows}, {cols}): {msg}"))
+        })?;
         let dtype = guarded(&self.path, key, || ds.dtype())?;
         let values = match dtype {
             DType::F32 => guarded(&self.path, key, || ds.read_f32())?,

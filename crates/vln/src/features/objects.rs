@@ -68,6 +68,11 @@ impl ObjectFeatures {
     }
 }
 
+/// Most object rows one viewpoint's dataset may hold (REVERIE has at most a
+/// few hundred; DUET keeps [`MAX_OBJECTS`]): a larger stored shape is a
+/// damaged header, refused before the reader allocates the table.
+const MAX_STORED_OBJECTS: usize = 10_000;
+
 /// An object-feature file opened lazily, with a bounded thread-safe cache.
 pub struct ObjectFeatureStore {
     h5: H5File,
@@ -136,17 +141,20 @@ impl ObjectFeatureStore {
 
     fn read(&self, key: &str) -> Result<ObjectFeatures> {
         let path = &self.h5.path;
-        let (values, rows, cols) = self.h5.read_rows(key)?;
-        if !width_ok(cols) {
-            return Err(Error::invalid(
-                path,
-                key,
-                format!(
-                    "shape ({rows}, {cols}): expected (n, {FEAT_DIM}) or (n, {})",
+        let (values, rows, cols) = self.h5.read_rows(key, |rows, cols| {
+            if !width_ok(cols) {
+                Err(format!(
+                    "expected (n, {FEAT_DIM}) or (n, {})",
                     FEAT_DIM + LOGIT_DIM
-                ),
-            ));
-        }
+                ))
+            } else if rows > MAX_STORED_OBJECTS {
+                Err(format!(
+                    "expected at most {MAX_STORED_OBJECTS} objects per viewpoint (corrupted file?)"
+                ))
+            } else {
+                Ok(())
+            }
+        })?;
         let attrs = self.h5.attrs(key)?;
         let floats = |name: &str, per_row: usize, required: bool| -> Result<Vec<f32>> {
             let Some(v) = attrs.get(name) else {

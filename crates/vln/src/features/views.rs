@@ -6,7 +6,7 @@ use std::sync::Arc;
 use super::h5::H5File;
 use super::lru::SharedCache;
 use super::{feature_key, split_logits, width_ok, FEAT_DIM, LOGIT_DIM, NUM_VIEWS};
-use crate::error::{Error, Result};
+use crate::error::Result;
 
 /// The 36 view features of one viewpoint, row-major in view-index order.
 #[derive(Debug, Clone, PartialEq)]
@@ -90,14 +90,16 @@ impl ViewFeatureStore {
     }
 
     fn read(&self, key: &str) -> Result<ViewFeatures> {
-        let (values, rows, cols) = self.h5.read_rows(key)?;
-        if rows != NUM_VIEWS || !width_ok(cols) {
-            return Err(Error::invalid(
-                &self.h5.path,
-                key,
-                format!("shape ({rows}, {cols}): expected ({NUM_VIEWS}, {FEAT_DIM}) or ({NUM_VIEWS}, {})", FEAT_DIM + LOGIT_DIM),
-            ));
-        }
+        let (values, rows, cols) = self.h5.read_rows(key, |rows, cols| {
+            if rows == NUM_VIEWS && width_ok(cols) {
+                Ok(())
+            } else {
+                Err(format!(
+                    "expected ({NUM_VIEWS}, {FEAT_DIM}) or ({NUM_VIEWS}, {})",
+                    FEAT_DIM + LOGIT_DIM
+                ))
+            }
+        })?;
         let (feats, logits) = split_logits(&values, rows, cols);
         Ok(ViewFeatures { feats, logits })
     }

@@ -47,7 +47,7 @@ impl Obj2Vps {
             for (scan, file) in files {
                 let text = std::fs::read_to_string(&file).map_err(|e| Error::io(&file, e))?;
                 let raw: HashMap<String, HashMap<String, RawObject>> =
-                    serde_json::from_str(&text).map_err(|e| Error::json(&file, e))?;
+                    crate::error::parse_json(&file, &text)?;
                 for (vp, objs) in raw {
                     out.add(&scan, &vp, objs);
                 }
@@ -55,11 +55,20 @@ impl Obj2Vps {
         } else {
             let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
             let raw: HashMap<String, HashMap<String, RawObject>> =
-                serde_json::from_str(&text).map_err(|e| Error::json(path, e))?;
+                crate::error::parse_json(path, &text)?;
             for (key, objs) in raw {
-                let (scan, vp) = key.split_once('_').ok_or_else(|| {
-                    Error::invalid(path, &key, "expected a \"<scan>_<viewpoint>\" key")
-                })?;
+                // Quoted: the key may be empty, and then an unquoted one
+                // would leave the error naming nothing.
+                let (scan, vp) = key
+                    .split_once('_')
+                    .filter(|(s, v)| !s.is_empty() && !v.is_empty())
+                    .ok_or_else(|| {
+                        Error::invalid(
+                            path,
+                            format!("key {key:?}"),
+                            "expected a \"<scan>_<viewpoint>\" key",
+                        )
+                    })?;
                 if wanted(scan) {
                     out.add(scan, vp, objs);
                 }

@@ -69,7 +69,7 @@ impl GroundTruth {
 
     /// Parses annotation text; `file` names the source in errors.
     pub fn from_json(task: Task, file: &Path, text: &str) -> Result<Self> {
-        let raw: Vec<RawItem> = serde_json::from_str(text).map_err(|e| Error::json(file, e))?;
+        let raw: Vec<RawItem> = crate::error::parse_json(file, text)?;
         let mut items = HashMap::new();
         for (k, it) in raw.iter().enumerate() {
             // R2R ids are "<path_id>_<j>", REVERIE ids "<id>_<j>" with id = "<path_id>_<objId>".

@@ -199,6 +199,20 @@ fn score_one(
             })?,
         );
     }
+    // A reference through disconnected viewpoints has an infinite length:
+    // SPL, nDTW and CLS would be NaN or 0 for no fault of the prediction.
+    if let Some(w) = reference
+        .windows(2)
+        .find(|w| !g.distance(w[0], w[1]).is_finite())
+    {
+        return Err(format!(
+            "ground-truth path goes from {} to {}, which are not connected in scan {} ({})",
+            g.id(w[0]),
+            g.id(w[1]),
+            item.scan,
+            gt.file.display()
+        ));
+    }
     Ok(match gt.task {
         Task::R2r => {
             if reference.len() < 2 {
