@@ -1,7 +1,7 @@
 """cosmo (Rust, burn-flex) against the PyTorch eager implementation of the same
 network (cosmo_torch.py), in one run on one machine:
 
-1. `cosmo bench --export DIR --json` writes the random weights, the bench
+1. `cosmo bench --out DIR --json` writes the random weights, the bench
    inputs and Rust's outputs, then times the Rust side;
 2. the same weights and inputs run here; outputs (text encoding, fused /
    global / local scores at batch 1 and 8) and the training loss and
@@ -115,9 +115,9 @@ def main():
     a = ap.parse_args()
     out = a.dir or tempfile.mkdtemp(prefix="cosmo_bench_")
     env = dict(os.environ, RAYON_NUM_THREADS=str(a.threads))
-    print(f"rust: {a.cosmo} bench --export {out} (RAYON_NUM_THREADS={a.threads})", flush=True)
+    print(f"rust: {a.cosmo} bench --out {out} (RAYON_NUM_THREADS={a.threads})", flush=True)
     proc = subprocess.run(
-        [a.cosmo, "bench", "--json", "--export", out, "--reps", str(a.reps), "--train-reps", str(a.train_reps)],
+        [a.cosmo, "bench", "--json", "--out", out, "--reps", str(a.reps), "--train-reps", str(a.train_reps)],
         env=env, capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(f"cosmo bench failed:\n{proc.stderr}")

@@ -18,7 +18,7 @@ use pyo3::prelude::*;
 
 use cosmo::burn::prelude::Device;
 use cosmo::model::NavModel;
-use cosmo::train::checkpoint::{load_nav, paths};
+use cosmo::train::checkpoint::{load_nav, manifest_path};
 use cosmo::train::data::NavData;
 use cosmo::train::rollout::Greedy;
 use cosmo::train::run::prepare;
@@ -47,9 +47,9 @@ struct Run {
 ///
 /// Example::
 ///
-///     agent = cosmo.Agent.load("runs/demo/cosmo/best")
-///     env = cosmo.Env("runs/demo/cosmo/world/connectivity",
-///                     "runs/demo/cosmo/world/R2R/R2R_val_unseen.json")
+///     agent = cosmo.Agent.load("runs/demo/demo_cosmo/best")
+///     env = cosmo.Env("runs/demo/demo_cosmo/world/connectivity",
+///                     "runs/demo/demo_cosmo/world/R2R/R2R_val_unseen.json")
 ///     for _ in range(0, len(env), env.batch_size):
 ///         env.reset()
 ///         while not env.done.all():
@@ -71,7 +71,7 @@ pub struct Agent {
 
 /// The run config written beside a checkpoint (`run.out_dir/config.toml`).
 fn config_beside(checkpoint: &Path) -> PathBuf {
-    let (manifest, _, _) = paths(checkpoint);
+    let manifest = manifest_path(checkpoint);
     manifest
         .parent()
         .map_or_else(|| PathBuf::from("config.toml"), |d| d.join("config.toml"))
@@ -130,7 +130,7 @@ impl Agent {
 
 #[pymethods]
 impl Agent {
-    /// Loads a checkpoint (its base path, e.g. ``runs/demo/cosmo/best``, or
+    /// Loads a checkpoint (its base path, e.g. ``runs/demo/demo_cosmo/best``, or
     /// its ``.json`` manifest) and the run's data as ``cosmo eval`` does:
     /// from ``config`` (default: the ``config.toml`` beside the checkpoint),
     /// whose ``[data]`` gives the instructions' token ids and the view

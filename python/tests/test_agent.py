@@ -74,7 +74,7 @@ def train(tmp, task="r2r", max_actions=15):
 def cosmo_eval(run, split="val_unseen"):
     out = run / f"eval_{split}.json"
     run_cli("eval", "--config", str(run / "config.toml"), "--checkpoint", str(run / "best"),
-            "--split", split, "--submit", str(out))
+            "--split", split, "--out", str(out))
     with open(out) as f:
         return json.load(f)
 

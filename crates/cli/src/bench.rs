@@ -10,20 +10,54 @@ use cosmo::bench::{self, Repeats};
 use cosmo::train::run::{prepare, train, RunOptions};
 use cosmo::train::runconfig::RunConfig;
 
+/// What `cosmo bench` measures instead of the model's step medians.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum What {
+    /// Training and evaluation throughput of a run preset (pretraining and
+    /// fine-tuning samples/s, greedy evaluation episodes/s).
+    Train,
+}
+
+/// One measurement of the paper-sized COSMO (`--only`).
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum Part {
+    /// Text encoding, batch 8.
+    #[value(name = "text")]
+    Text,
+    /// One navigation step, batch 1.
+    #[value(name = "nav1")]
+    Nav1,
+    /// One navigation step, batch 8.
+    #[value(name = "nav8")]
+    Nav8,
+    /// One training step, batch 8.
+    #[value(name = "train8")]
+    Train8,
+}
+
+impl Part {
+    fn name(self) -> &'static str {
+        match self {
+            Part::Text => "text",
+            Part::Nav1 => "nav1",
+            Part::Nav8 => "nav8",
+            Part::Train8 => "train8",
+        }
+    }
+}
+
 #[derive(clap::Args)]
 pub struct Args {
-    /// `train`: training and evaluation throughput of a run preset instead
-    /// (pretraining and fine-tuning samples/s, greedy evaluation episodes/s).
-    #[arg(value_parser = ["train"])]
-    pub what: Option<String>,
+    /// Measure something other than the model's step medians.
+    #[arg(value_enum)]
+    pub what: Option<What>,
     /// With `train`: the run preset (default: the demo's COSMO preset).
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// With `train`: steps of each phase to time.
     #[arg(long, default_value_t = 20)]
     pub steps: u64,
-    /// Print one JSON object instead of a table.
-    #[arg(long)]
+    #[arg(long, help = crate::args::JSON_HELP)]
     pub json: bool,
     /// Repeats of text encoding and of each navigation step.
     #[arg(long, default_value_t = 20)]
@@ -31,16 +65,17 @@ pub struct Args {
     /// Repeats of the training step.
     #[arg(long, default_value_t = 3)]
     pub train_reps: usize,
-    /// Write weights.safetensors, inputs.json and reference.json here first.
-    #[arg(long)]
-    pub export: Option<PathBuf>,
-    /// Measure one thing only (for profilers): text, nav1, nav8 or train8.
-    #[arg(long, value_parser = ["text", "nav1", "nav8", "train8"])]
-    pub only: Option<String>,
+    /// Write weights.safetensors, inputs.json and reference.json (for
+    /// bench/torch/compare.py) to this folder first.
+    #[arg(long, value_name = "DIR", alias = "export")]
+    pub out: Option<PathBuf>,
+    /// Measure one thing only (for profilers).
+    #[arg(long, value_enum)]
+    pub only: Option<Part>,
     /// Run bench/torch/compare.py: the PyTorch implementation on the same
     /// weights and inputs, outputs checked to 1e-4, and the ratio table
-    /// (needs python3 with torch).
-    #[arg(long)]
+    /// (needs python3 with torch; it prints its own table).
+    #[arg(long, conflicts_with = "json")]
     pub vs_torch: bool,
     /// Threads for both sides with --vs-torch.
     #[arg(long, default_value_t = 2)]
@@ -145,21 +180,25 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    if a.what.as_deref() == Some("train") {
+    if a.what == Some(What::Train) {
         return train_throughput(&a);
     }
     if a.vs_torch {
         return vs_torch(&a);
     }
-    if let Some(dir) = &a.export {
+    if let Some(dir) = &a.out {
         bench::export(dir, &bench::bench_config())?;
         eprintln!("exported weights, inputs and outputs to {}", dir.display());
     }
-    if let Some(part) = &a.only {
-        let ms = bench::run_one(part, a.reps, a.train_reps).with_context(|| {
-            format!("unknown --only `{part}` (expected text, nav1, nav8 or train8)")
-        })?;
-        println!("{part}: {ms:.2} ms (median)");
+    if let Some(part) = a.only {
+        let part = part.name();
+        let ms = bench::run_one(part, a.reps, a.train_reps)
+            .with_context(|| format!("cosmo::bench::run_one knows no `{part}`"))?;
+        if a.json {
+            println!("{}", serde_json::json!({ "part": part, "median_ms": ms }));
+        } else {
+            println!("{part}: {ms:.2} ms (median)");
+        }
         return Ok(());
     }
     let r = bench::run(Repeats {

@@ -11,15 +11,17 @@ use crate::curves::draw_run_curves;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Output folder (world, checkpoints, logs, pictures) [default:
+    /// Runs folder: each agent's run (checkpoints, log, pictures; the world
+    /// under OUT/demo_cosmo/world) goes to OUT/<run.name>, OUT/demo_cosmo and
+    /// OUT/demo_duet, the naming of `cosmo train --out OUT` [default:
     /// runs/demo, with --quick runs/demo-quick]. Agents' runs already in it
     /// are refused unless --force.
-    #[arg(long)]
+    #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// A tiny world and a few steps (under a minute): a smoke test.
     #[arg(long)]
     pub quick: bool,
-    /// Delete the agents' earlier runs in the output folder and start over.
+    /// Overwrite: delete the agents' earlier runs in --out and start over.
     #[arg(long)]
     pub force: bool,
     /// No progress output on stderr.
@@ -29,6 +31,10 @@ pub struct Args {
     /// about one core; the results are the same either way).
     #[arg(long)]
     pub sequential: bool,
+    /// Print only the JSON line (without --json the tables come first and
+    /// the same JSON object is still the last stdout line).
+    #[arg(long)]
+    pub json: bool,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -47,6 +53,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut pictures = Vec::new();
     for agent in [&rep.cosmo, &rep.duet] {
         pictures.extend(draw_run_curves(&agent.outcome.log_path, &agent.row.name)?);
+    }
+    if a.json {
+        println!("{}", rep.json());
+        return Ok(());
     }
     println!("{}", rep.table());
     for (name, agent) in [("COSMO", &rep.cosmo), ("DUET", &rep.duet)] {

@@ -2,10 +2,11 @@
 
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::PathBuf;
 
 use serde::Serialize;
 use vln::graph::Connectivity;
+
+use crate::args::GraphArgs;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -21,12 +22,13 @@ enum EnvCommand {
 
 #[derive(clap::Args)]
 struct CandidatesArgs {
-    /// Directory of <scan>_connectivity.json files.
-    #[arg(long)]
-    connectivity: PathBuf,
+    #[command(flatten)]
+    data: GraphArgs,
+    /// Scan (house) id, e.g. 8194nk5LbLH.
     #[arg(long)]
     scan: String,
-    /// Print JSON (the default output is one line per candidate).
+    /// Print one JSON object {viewpoint: [candidate, ...]} (the default
+    /// output is one line per candidate).
     #[arg(long)]
     json: bool,
 }
@@ -47,7 +49,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn candidates(a: CandidatesArgs) -> anyhow::Result<()> {
-    let graph = Connectivity::new(&a.connectivity)?.scan(&a.scan)?;
+    let graph = Connectivity::new(a.data.connectivity()?)?.scan(&a.scan)?;
     let mut out: BTreeMap<&str, Vec<Row>> = BTreeMap::new();
     for i in 0..graph.len() {
         let rows = graph

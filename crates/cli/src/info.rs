@@ -2,31 +2,45 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use cosmo::config::NavModelConfig;
+
+/// The model presets (`NavModelConfig::preset`).
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum ModelArg {
+    /// COSMO at the paper's sizes.
+    Cosmo,
+    /// DUET at D = 768.
+    Duet,
+    /// A CPU-test-sized COSMO (same structure, tiny widths).
+    Tiny,
+}
+
+impl ModelArg {
+    fn preset(self) -> NavModelConfig {
+        match self {
+            ModelArg::Cosmo => NavModelConfig::cosmo(),
+            ModelArg::Duet => NavModelConfig::duet(),
+            ModelArg::Tiny => NavModelConfig::tiny(),
+        }
+    }
+}
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Model preset: cosmo, duet or tiny.
-    #[arg(long, default_value = "cosmo")]
-    pub model: String,
+    /// Model preset.
+    #[arg(long, value_enum, default_value_t = ModelArg::Cosmo)]
+    pub model: ModelArg,
     /// TOML model config (overrides --model; `preset = ...` plus overrides).
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Print one JSON object instead of a table.
-    #[arg(long)]
+    #[arg(long, help = crate::args::JSON_HELP)]
     pub json: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let cfg = match &args.config {
         Some(path) => NavModelConfig::from_toml_file(path)?,
-        None => NavModelConfig::preset(&args.model).with_context(|| {
-            format!(
-                "unknown --model `{}` (expected cosmo, duet or tiny)",
-                args.model
-            )
-        })?,
+        None => args.model.preset(),
     };
     let info = cosmo::probe::model_info(&cfg, &cosmo::burn::prelude::Device::flex());
     if args.json {

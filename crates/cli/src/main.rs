@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 mod alloc;
+mod args;
 mod baseline;
 mod data;
 mod env_cmd;
@@ -55,9 +56,9 @@ enum Command {
     Train(train::Args),
     /// The pretraining phase alone (MLM, SAP).
     Pretrain(pretrain::Args),
-    /// Greedy evaluation of a checkpoint; --submit writes official-format predictions.
+    /// Greedy evaluation of a checkpoint; --out writes official-format predictions.
     Eval(eval::Args),
-    /// Medians of text encoding, navigation and training steps (`--json`, `--export` for bench/torch).
+    /// Medians of text encoding, navigation and training steps (`--json`, `--out` for bench/torch).
     Bench(bench::Args),
 }
 

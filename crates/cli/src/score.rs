@@ -10,65 +10,49 @@ use vln::metrics::ground_truth::{GroundTruth, Task};
 use vln::metrics::score::score_predictions;
 use vln::preds::{read_predictions, write_official};
 
-#[derive(Clone, Copy, clap::ValueEnum)]
-pub enum TaskArg {
-    R2r,
-    Reverie,
-}
+use crate::args::{DataArgs, TaskArg};
 
 #[derive(clap::Args)]
 pub struct Args {
     /// Benchmark whose metrics to compute.
     #[arg(long, value_enum)]
     task: TaskArg,
-    /// Directory of <scan>_connectivity.json files.
-    #[arg(long)]
-    connectivity: PathBuf,
-    /// Annotation file holding the ground truth (R2R_<split>.json, REVERIE_<split>.json).
-    #[arg(long)]
-    annotations: PathBuf,
-    /// REVERIE BBox directory or merged BBoxes.json (goal viewpoints of objects).
-    #[arg(long)]
-    bboxes: Option<PathBuf>,
+    #[command(flatten)]
+    data: DataArgs,
     /// Predictions, official or DUET format.
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     preds: PathBuf,
     /// Write per-item metrics (fractions) as JSON lines here (never one of the inputs).
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     per_item: Option<PathBuf>,
     /// Also write the predictions in the official submission format here
     /// (never one of the inputs).
-    #[arg(long)]
-    export: Option<PathBuf>,
-    /// Print the means as one JSON object (the default output is a table).
-    #[arg(long)]
+    #[arg(long, value_name = "FILE", alias = "export")]
+    out: Option<PathBuf>,
+    #[arg(long, help = crate::args::JSON_HELP)]
     json: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut inputs = vec![
-        ("--preds", args.preds.as_path()),
-        ("--annotations", args.annotations.as_path()),
-    ];
-    inputs.extend(args.bboxes.as_deref().map(|b| ("--bboxes", b)));
+    let files = args.data.resolve(args.task)?;
+    let mut inputs = vec![("--preds", args.preds.as_path())];
+    inputs.extend(files.inputs());
     if let Some(out) = &args.per_item {
         crate::outputs::not_an_input("--per-item", out, &inputs)?;
     }
-    if let Some(out) = &args.export {
+    if let Some(out) = &args.out {
         inputs.extend(args.per_item.as_deref().map(|p| ("--per-item", p)));
-        crate::outputs::not_an_input("--export", out, &inputs)?;
+        crate::outputs::not_an_input("--out", out, &inputs)?;
     }
-    let task = match args.task {
-        TaskArg::R2r => Task::R2r,
-        TaskArg::Reverie => Task::Reverie,
-    };
-    if matches!((task, &args.bboxes), (Task::Reverie, None)) {
-        bail!("--task reverie needs --bboxes (BBox directory or BBoxes.json)")
+    let task = Task::from(args.task);
+    let bboxes = files.bboxes.as_deref();
+    if matches!((task, bboxes), (Task::Reverie, None)) {
+        bail!("--task reverie needs --bboxes (BBox directory or BBoxes.json), or a --data folder holding REVERIE/BBoxes.json or REVERIE/BBox/")
     }
-    let conn = Connectivity::new(&args.connectivity)?;
-    let gt = GroundTruth::load(task, &args.annotations)?;
+    let conn = Connectivity::new(&files.connectivity)?;
+    let gt = GroundTruth::load(task, &files.annotations)?;
     let preds = read_predictions(&args.preds)?;
-    let obj2vps = match (task, &args.bboxes) {
+    let obj2vps = match (task, bboxes) {
         (Task::Reverie, Some(b)) => {
             let scans: HashSet<String> = gt.items.values().map(|g| g.scan.clone()).collect();
             Some(Obj2Vps::load(b, Some(&scans))?)
@@ -81,7 +65,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .write_per_item(out)
             .with_context(|| format!("writing {}", out.display()))?;
     }
-    if let Some(out) = &args.export {
+    if let Some(out) = &args.out {
         write_official(out, &preds)?;
     }
     if !report.errors.is_empty() {

@@ -6,22 +6,25 @@ use std::path::{Path, PathBuf};
 use anyhow::bail;
 use vln::graph::Connectivity;
 
-use vln::synth::stats::{dataset_stats, table, DataPaths};
+use vln::synth::stats::{dataset_stats, table, DataPaths, PathStats, Stats, Summary};
 use vln::synth::write::{out_dir_state, write_world, OutDir};
 use vln::synth::{generate, SynthConfig};
 use vln::tokenizer::InstrTokenizer;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Output dataset folder; one that holds anything is refused without --force.
-    #[arg(long)]
+    /// Output dataset folder (DUET layout, ready for --data); one that holds
+    /// anything is refused without --force.
+    #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Write into a non-empty --out folder (same-named files are replaced,
     /// the others are left as they are).
     #[arg(long)]
     force: bool,
+    /// Houses (scans) to generate.
     #[arg(long, default_value_t = 60)]
     houses: usize,
+    /// Seed of the generator (the same seed writes the same world).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Width of the view features (files need 768).
@@ -40,11 +43,18 @@ pub struct Args {
     #[arg(long)]
     stats: bool,
     /// BERT vocabulary for `instr_encodings` (skipped with a note when absent).
-    #[arg(long, default_value = "../shared/data/bert/vocab.txt")]
+    #[arg(
+        long,
+        value_name = "FILE",
+        default_value = "../shared/data/bert/vocab.txt"
+    )]
     vocab: PathBuf,
-    /// The real data folder compared against by --stats.
-    #[arg(long, default_value = "../shared/data")]
+    /// The real data folder compared against by --stats (the project's
+    /// shared layout, connectivity under matterport/).
+    #[arg(long, value_name = "DIR", default_value = "../shared/data")]
     real: PathBuf,
+    #[arg(long, help = crate::args::JSON_HELP)]
+    json: bool,
 }
 
 /// Refuses an existing file, or a folder with anything in it unless `force`
@@ -83,15 +93,23 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         None
     };
     let s = write_world(&world, &a.out, tok.as_ref())?;
-    println!(
-        "wrote {} ({} scans, {} viewpoints, {} R2R + {} REVERIE paths) in {:.1}s",
-        a.out.display(),
-        s.scans,
-        s.viewpoints,
+    let seconds = t.elapsed().as_secs_f64();
+    let (r2r, reverie) = (
         s.r2r.iter().map(|x| x.1).sum::<usize>(),
         s.reverie.iter().map(|x| x.1).sum::<usize>(),
-        t.elapsed().as_secs_f64()
     );
+    let mut json = serde_json::json!({
+        "out": a.out, "scans": s.scans, "viewpoints": s.viewpoints,
+        "r2r_paths": r2r, "reverie_paths": reverie, "seconds": seconds,
+    });
+    if !a.json {
+        println!(
+            "wrote {} ({} scans, {} viewpoints, {r2r} R2R + {reverie} REVERIE paths) in {seconds:.1}s",
+            a.out.display(),
+            s.scans,
+            s.viewpoints,
+        );
+    }
     if a.stats {
         let mine = dataset_stats(&DataPaths::folder(&a.out))?;
         let held = Connectivity::new(a.out.join("connectivity"))?
@@ -104,16 +122,44 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 s.scans
             );
         }
+        let mut cols = vec![("synthetic", mine)];
         if a.real.join("matterport").is_dir() {
-            let real = dataset_stats(&DataPaths::shared(&a.real))?;
-            print!("{}", table(&[("synthetic", &mine), ("real", &real)]));
+            cols.push(("real", dataset_stats(&DataPaths::shared(&a.real))?));
         } else {
             eprintln!(
                 "note: {} not found; showing the synthetic statistics only",
                 a.real.display()
             );
-            print!("{}", table(&[("synthetic", &mine)]));
+        }
+        if a.json {
+            json["stats"] = cols
+                .iter()
+                .map(|(name, st)| (name.to_string(), stats_json(st)))
+                .collect::<serde_json::Map<_, _>>()
+                .into();
+        } else {
+            let refs: Vec<(&str, &Stats)> = cols.iter().map(|(n, st)| (*n, st)).collect();
+            print!("{}", table(&refs));
         }
     }
+    if a.json {
+        println!("{json}");
+    }
     Ok(())
+}
+
+/// The figures of `table`, as numbers.
+fn stats_json(s: &Stats) -> serde_json::Value {
+    let summary = |x: &Summary| serde_json::json!({"mean": x.mean, "min": x.min, "max": x.max});
+    let paths = |p: &PathStats| {
+        serde_json::json!({
+            "paths": p.paths, "edges": summary(&p.edges),
+            "metres": summary(&p.metres), "words": summary(&p.words),
+        })
+    };
+    serde_json::json!({
+        "scans": s.scans, "viewpoints_per_scan": s.viewpoints_per_scan,
+        "degree": s.degree, "edge_m": s.edge_m,
+        "r2r": paths(&s.r2r), "reverie": paths(&s.reverie),
+    })
 }

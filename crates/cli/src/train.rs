@@ -3,33 +3,68 @@
 
 use std::path::PathBuf;
 
+use cosmo::train::data::NavData;
 use cosmo::train::run::{claim_run_folder, prepare, train, Existing, RunOptions};
 use cosmo::train::runconfig::RunConfig;
+use cosmo::train::trainer::NanPolicy;
 
-/// A run folder (`run.out_dir`) that already holds a run (config.toml,
-/// log.jsonl, checkpoints) is refused unless --resume or --force says what
-/// to do with it.
+/// A run folder (`run.out_dir`, or OUT/<run.name> with --out) that already
+/// holds a run (config.toml, log.jsonl, checkpoints) is refused unless
+/// --resume or --force says what to do with it.
 #[derive(clap::Args)]
 pub struct Args {
     /// Run preset (TOML), e.g. configs/run_demo_cosmo.toml.
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub config: PathBuf,
-    /// Continue the run in run.out_dir from its last checkpoints, exactly
+    /// Continue the run in the run folder from its last checkpoints, exactly
     /// (an error when it has none, a damaged one, or was started with
     /// another config).
     #[arg(long, conflicts_with = "force")]
     pub resume: bool,
-    /// Delete the run in run.out_dir (config, log, checkpoints, pictures,
-    /// world/) and start over.
+    /// Overwrite: delete the run in the run folder (config, log,
+    /// checkpoints, pictures, world/) and start over.
     #[arg(long)]
     pub force: bool,
+    /// No progress output on stderr.
     #[arg(long)]
     pub quiet: bool,
+    /// Runs folder: the run folder is OUT/<run.name>, the naming `cosmo demo
+    /// --out OUT` gives its agents (OUT/demo_cosmo for
+    /// configs/run_demo_cosmo.toml) [default: the preset's run.out_dir].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[arg(long, help = crate::args::JSON_HELP)]
+    pub json: bool,
+    /// What a step whose loss or gradient norm is NaN or infinite does:
+    /// `stop` ends the run with an error, keeping the last checkpoint (whose
+    /// weights are all from finite steps); `skip` drops that step's update
+    /// and goes on, giving up after 10 such steps in a row.
+    #[arg(long, value_enum, default_value_t = NanPolicyArg::Stop)]
+    pub nan_policy: NanPolicyArg,
+}
+
+/// `--nan-policy` values.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum NanPolicyArg {
+    Stop,
+    Skip,
+}
+
+impl From<NanPolicyArg> for NanPolicy {
+    fn from(a: NanPolicyArg) -> Self {
+        match a {
+            NanPolicyArg::Stop => NanPolicy::Stop,
+            NanPolicyArg::Skip => NanPolicy::Skip,
+        }
+    }
 }
 
 impl Args {
-    /// Claims the run folder of `cfg` (before anything is written to it).
-    pub fn claim(&self, cfg: &RunConfig, pretrain_only: bool) -> anyhow::Result<()> {
+    /// Reads the preset, claims its run folder (before anything is written
+    /// to it) and prepares its data; `pretrain_only` for `cosmo pretrain`.
+    pub fn prepare(&self, pretrain_only: bool) -> anyhow::Result<(RunConfig, NavData)> {
+        let mut cfg = RunConfig::from_toml_file(&self.config)?;
+        crate::args::run_folder(&mut cfg, self.out.as_deref());
         let mode = match (self.resume, self.force) {
             (true, _) => Existing::Resume,
             (_, true) => Existing::Replace,
@@ -37,8 +72,8 @@ impl Args {
                 "pass --resume to continue it from its last checkpoint, or --force to delete it and start over",
             ),
         };
-        claim_run_folder(cfg, mode, pretrain_only).map_err(|e| e.in_file(&self.config))?;
-        Ok(())
+        claim_run_folder(&cfg, mode, pretrain_only).map_err(|e| e.in_file(&self.config))?;
+        Ok(prepare(&cfg).map_err(|e| e.in_file(&self.config))?)
     }
 
     /// Options of a run started from the command line (`pretrain` shares them).
@@ -48,17 +83,30 @@ impl Args {
             quiet: self.quiet,
             no_checkpoints: false,
             stop_after: None,
+            nan_policy: self.nan_policy.into(),
         }
     }
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let cfg = RunConfig::from_toml_file(&a.config)?;
-    a.claim(&cfg, false)?;
-    let named = |e: cosmo::error::CosmoError| e.in_file(&a.config);
-    let (cfg, data) = prepare(&cfg).map_err(named)?;
-    let out = train(&cfg, &data, &a.options()).map_err(named)?;
+    let (cfg, data) = a.prepare(false)?;
+    let out = train(&cfg, &data, &a.options()).map_err(|e| e.in_file(&a.config))?;
     let pictures = crate::curves::draw_run_curves(&out.log_path, &cfg.run.name)?;
+    if a.json {
+        use crate::args::{eval_json, phase_json};
+        println!(
+            "{}",
+            serde_json::json!({
+                "run": cfg.run.name,
+                "run_folder": cfg.run.out_dir,
+                "pretrain": out.pretrain.as_ref().map(phase_json),
+                "finetune": phase_json(&out.finetune),
+                "evals": out.evals.iter().map(eval_json).collect::<Vec<_>>(),
+                "pictures": pictures,
+            })
+        );
+        return Ok(());
+    }
     if let Some(p) = &out.pretrain {
         println!(
             "pretrain: {} steps in {:.0} s, {:.1} samples/s",

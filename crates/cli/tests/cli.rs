@@ -5,218 +5,33 @@
 //! file (and key) at fault and never holds a panic. Run folders and outputs
 //! are never overwritten by surprise: each rule has its test here.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
 use serde_json::Value;
 
-// ---------------------------------------------------------------- helpers
+mod common;
 
-/// A fresh, empty temp folder, removed when dropped.
-struct Tmp(PathBuf);
-
-impl Tmp {
-    fn new(name: &str) -> Self {
-        let d = std::env::temp_dir().join(format!("cosmo_cli_{name}_{}", std::process::id()));
-        std::fs::remove_dir_all(&d).ok();
-        std::fs::create_dir_all(&d).unwrap();
-        Tmp(d)
-    }
-    fn join(&self, p: &str) -> PathBuf {
-        self.0.join(p)
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        std::fs::remove_dir_all(&self.0).ok();
-    }
-}
-
-struct Out {
-    code: i32,
-    stdout: String,
-    stderr: String,
-}
-
-impl Out {
-    fn json_line(&self) -> Value {
-        let line = self.stdout.lines().last().unwrap_or_default();
-        serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {line}"))
-    }
-}
-
-fn arg(p: &Path) -> String {
-    p.display().to_string()
-}
-
-/// Runs the binary (in the workspace root, where `configs/` and `tests/` are).
-fn run(args: &[&str]) -> Out {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let o = Command::new(env!("CARGO_BIN_EXE_cosmo"))
-        .args(args)
-        .current_dir(root)
-        .env("RUST_BACKTRACE", "0")
-        .output()
-        .expect("run the cosmo binary");
-    let out = Out {
-        code: o.status.code().unwrap_or(-1),
-        stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
-    };
-    assert!(
-        !out.stderr.contains("panicked at"),
-        "cosmo {args:?} panicked:\n{}",
-        out.stderr
-    );
-    out
-}
-
-fn ok(args: &[&str]) -> Out {
-    let o = run(args);
-    assert_eq!(o.code, 0, "cosmo {args:?} failed:\n{}", o.stderr);
-    o
-}
-
-/// A data error: exit 1 (an error returned from `main`: not clap's usage
-/// code 2, not a panic's 101, not a signal), stderr holding every `needle`.
-fn fails(args: &[&str], needles: &[&str]) -> Out {
-    let o = run(args);
-    assert!(
-        o.code == 1,
-        "cosmo {args:?}: expected a data error, got exit {}\n{}",
-        o.code,
-        o.stderr
-    );
-    for n in needles {
-        assert!(
-            o.stderr.contains(n),
-            "cosmo {args:?}: `{n}` not in\n{}",
-            o.stderr
-        );
-    }
-    o
-}
-
-/// A usage error: clap's exit code 2, stderr holding `needle`.
-fn usage(args: &[&str], needle: &str) {
-    let o = run(args);
-    assert_eq!(o.code, 2, "cosmo {args:?}: expected exit 2\n{}", o.stderr);
-    assert!(o.stderr.contains(needle), "`{needle}` not in\n{}", o.stderr);
-}
-
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
-fn read_json(p: &Path) -> Value {
-    serde_json::from_str(&read(p)).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
-fn write(p: &Path, text: &str) {
-    std::fs::create_dir_all(p.parent().unwrap()).unwrap();
-    std::fs::write(p, text).unwrap();
-}
-
-fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures")
-}
-
-/// A synthetic dataset folder of `houses` small houses.
-fn synth(out: &Path, houses: usize) -> Out {
-    ok(&[
-        "synth",
-        "--out",
-        &arg(out),
-        "--houses",
-        &houses.to_string(),
-        "--train-paths",
-        "2",
-        "--unseen-paths",
-        "2",
-        "--logit-dim",
-        "0",
-        "--seed",
-        "3",
-    ])
-}
-
-/// A run preset of a tiny model on a tiny synthetic world, run folder `out`.
-fn preset(out: &Path, pretrain: u64, finetune: u64, houses: usize) -> String {
-    format!(
-        r#"[run]
-name = "tiny"
-out_dir = "{}"
-seed = 3
-[data]
-max_instr_len = 40
-[data.synth]
-seed = 5
-houses = {houses}
-feature_dim = 16
-logit_dim = 0
-train_paths = 2
-val_seen_paths = 1
-unseen_paths = 2
-instructions_per_path = 1
-[model]
-preset = "tiny"
-feat_dim = 16
-max_positions = 48
-max_steps = 12
-[pretrain]
-steps = {pretrain}
-batch = 2
-log_every = 1
-mrc = 0.0
-optim = {{ lr = 1e-3, warmup = 1, weight_decay = 0.0, grad_clip = 5.0 }}
-[finetune]
-steps = {finetune}
-batch = 2
-log_every = 1
-checkpoint_every = 1
-max_actions = 6
-eval_splits = ["val_unseen"]
-optim = {{ lr = 1e-3, warmup = 0, weight_decay = 0.0, grad_clip = 5.0 }}
-"#,
-        out.display()
-    )
-}
-
-fn records(log: &Path) -> Vec<Value> {
-    read(log)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
-}
-
-fn steps_of(log: &Path, phase: &str) -> Vec<u64> {
-    records(log)
-        .iter()
-        .filter(|r| r["phase"] == phase && r.get("loss").is_some())
-        .map(|r| r["step"].as_u64().unwrap())
-        .collect()
-}
-
-/// Every file directly in `dir` with a hash of its bytes (what a refused
-/// command must leave as it was).
-fn snapshot(dir: &Path) -> Vec<(String, u64)> {
-    use std::hash::{Hash, Hasher};
-    let mut v: Vec<(String, u64)> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.is_file())
-        .map(|p| {
-            let mut h = std::collections::hash_map::DefaultHasher::new();
-            std::fs::read(&p).unwrap().hash(&mut h);
-            (arg(&p), h.finish())
-        })
-        .collect();
-    v.sort();
-    v
-}
+use common::*;
 
 // ------------------------------------------------------------ the commands
+
+/// `cosmo score --json` of R2R predictions on a synthetic world's
+/// val_unseen, its files named one by one.
+fn score_by_files(world: &Path, preds: &Path) -> Value {
+    ok(&[
+        "score",
+        "--task",
+        "r2r",
+        "--connectivity",
+        &arg(&world.join("connectivity")),
+        "--annotations",
+        &arg(&world.join("R2R/R2R_val_unseen.json")),
+        "--preds",
+        &arg(preds),
+        "--json",
+    ])
+    .json_line()
+}
 
 /// Every subcommand `cosmo --help` lists has a test in this file (this list)
 /// and a working `--help`, nested ones too. In a debug build clap checks
@@ -251,6 +66,217 @@ fn cli_is_well_formed() {
     usage(&[], "Usage");
 }
 
+/// Every subcommand that parses flags, as its argv prefix.
+const COMMANDS: [&[&str]; 13] = [
+    &["info"],
+    &["score"],
+    &["env", "candidates"],
+    &["viz"],
+    &["report"],
+    &["synth"],
+    &["baseline"],
+    &["data", "check"],
+    &["demo"],
+    &["train"],
+    &["pretrain"],
+    &["eval"],
+    &["bench"],
+];
+
+/// The entries of `cosmo <cmd> -h`'s Arguments and Options sections as
+/// (spec, help): `--task <TASK>` with its text, help on the same line or,
+/// where clap puts it there, on the next, more indented one.
+fn help_entries(cmd: &[&str]) -> Vec<(String, String)> {
+    let mut argv = cmd.to_vec();
+    argv.push("-h");
+    let h = ok(&argv).stdout;
+    let lines: Vec<&str> = h.lines().collect();
+    let indent = |l: &str| l.len() - l.trim_start().len();
+    let mut out = Vec::new();
+    let mut section = "";
+    for (i, l) in lines.iter().enumerate() {
+        if !l.starts_with(' ') && l.ends_with(':') {
+            section = l;
+            continue;
+        }
+        let t = l.trim_start();
+        let is_entry =
+            !t.is_empty() && indent(l) <= 6 && (t.starts_with('-') || t.starts_with('['));
+        if !matches!(section, "Options:" | "Arguments:") || !is_entry {
+            continue;
+        }
+        let (spec, help) = match t.find("  ") {
+            Some(k) => (&t[..k], t[k..].trim().to_string()),
+            None => (
+                t,
+                lines
+                    .get(i + 1)
+                    .filter(|n| indent(n) > indent(l))
+                    .map_or(String::new(), |n| n.trim().to_string()),
+            ),
+        };
+        out.push((spec.to_string(), help));
+    }
+    assert!(!out.is_empty(), "cosmo {cmd:?} -h lists no options:\n{h}");
+    out
+}
+
+/// `--help` documents every flag and positional, and every enumerated one
+/// (a clap `ValueEnum`) lists its values, in `-h` and `--help` alike.
+#[test]
+fn every_flag_has_help_and_enumerated_flags_list_their_values() {
+    for cmd in COMMANDS {
+        for (spec, help) in help_entries(cmd) {
+            assert!(
+                !help.is_empty() && !help.starts_with('['),
+                "cosmo {cmd:?}: `{spec}` has no help text (`{help}`)"
+            );
+        }
+    }
+    let tasks: &[&str] = &["r2r", "reverie"];
+    let enums: [(&[&str], &str, &[&str]); 11] = [
+        (&["score"], "--task", tasks),
+        (&["viz"], "--task", tasks),
+        (&["report"], "--task", tasks),
+        (&["baseline"], "--task", tasks),
+        (&["data", "check"], "--task", tasks),
+        (
+            &["baseline"],
+            "--policy",
+            &["random", "forward", "shortest-to-random", "oracle"],
+        ),
+        (&["info"], "--model", &["cosmo", "duet", "tiny"]),
+        (&["bench"], "--only", &["text", "nav1", "nav8", "train8"]),
+        (&["bench"], "[WHAT]", &["train"]),
+        (&["train"], "--nan-policy", &["stop", "skip"]),
+        (&["pretrain"], "--nan-policy", &["stop", "skip"]),
+    ];
+    for (cmd, flag, values) in enums {
+        let entries = help_entries(cmd);
+        let (_, help) = entries
+            .iter()
+            .find(|(spec, _)| spec.split([' ', ',']).any(|w| w == flag))
+            .unwrap_or_else(|| panic!("cosmo {cmd:?} -h: no {flag}"));
+        let listed = format!("[possible values: {}]", values.join(", "));
+        assert!(
+            help.contains(&listed),
+            "cosmo {cmd:?} {flag}: `{help}` lacks {listed}"
+        );
+        let mut argv = cmd.to_vec();
+        argv.push("--help");
+        let long = ok(&argv).stdout;
+        for v in values {
+            assert!(
+                long.contains(&format!("- {v}")) || long.contains(&listed),
+                "cosmo {cmd:?} --help: {flag} value {v}\n{long}"
+            );
+        }
+    }
+    // Bad values of an enumerated flag, unknown flags and missing values are
+    // usage errors (exit 2) on every command.
+    usage(
+        &["info", "--model", "gpt"],
+        "[possible values: cosmo, duet, tiny]",
+    );
+    usage(
+        &["baseline", "--policy", "teleport", "--data", "x"],
+        "shortest-to-random",
+    );
+    usage(&["viz", "--task", "vln"], "invalid value 'vln'");
+    usage(
+        &["bench", "--only", "nav2"],
+        "[possible values: text, nav1, nav8, train8]",
+    );
+    for cmd in COMMANDS {
+        let mut argv = cmd.to_vec();
+        argv.push("--no-such-flag");
+        usage(&argv, "unexpected argument '--no-such-flag'");
+    }
+}
+
+/// The one vocabulary in the help texts: datasets are `--data DIR` (with
+/// the single-file overrides where a command reads files), what a command
+/// writes is `--out`, results print with `--json`, and renamed flags are
+/// hidden aliases (working, see the commands' tests, but not listed).
+#[test]
+fn one_vocabulary_for_data_outputs_and_json() {
+    let flags = |cmd: &[&str]| -> Vec<String> {
+        help_entries(cmd)
+            .into_iter()
+            .flat_map(|(spec, _)| {
+                spec.split([' ', ','])
+                    .filter(|w| w.starts_with("--"))
+                    .map(str::to_string)
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    };
+    let has = |cmd: &[&str], want: &[&str]| {
+        let f = flags(cmd);
+        for w in want {
+            assert!(f.iter().any(|x| x == w), "cosmo {cmd:?}: no {w} in {f:?}");
+        }
+    };
+    for cmd in [&["score"][..], &["viz"], &["report"]] {
+        has(
+            cmd,
+            &[
+                "--data",
+                "--split",
+                "--connectivity",
+                "--annotations",
+                "--bboxes",
+            ],
+        );
+    }
+    has(
+        &["env", "candidates"],
+        &["--data", "--connectivity", "--json"],
+    );
+    has(&["baseline"], &["--data", "--split", "--out", "--json"]);
+    has(&["data", "check"], &["--data", "--json"]);
+    for cmd in [
+        &["viz"][..],
+        &["report"],
+        &["synth"],
+        &["demo"],
+        &["train"],
+        &["pretrain"],
+        &["eval"],
+        &["score"],
+        &["bench"],
+    ] {
+        has(cmd, &["--out"]);
+    }
+    for cmd in [&["synth"][..], &["demo"], &["train"], &["pretrain"]] {
+        has(cmd, &["--force"]);
+    }
+    for cmd in COMMANDS {
+        has(cmd, &["--json"]);
+    }
+    for (cmd, old) in [
+        (&["score"][..], "--export"),
+        (&["eval"], "--submit"),
+        (&["bench"], "--export"),
+    ] {
+        assert!(
+            !flags(cmd).iter().any(|f| f == old),
+            "cosmo {cmd:?} lists the old {old}"
+        );
+    }
+    // Old spellings still parse: a conflict is reported, not an unknown flag.
+    usage(
+        &["bench", "--export", "x", "--vs-torch", "--json"],
+        "cannot be used with",
+    );
+    // demo and train name run folders alike, and say so.
+    let demo = ok(&["demo", "--help"]).stdout;
+    let train = ok(&["train", "--help"]).stdout;
+    for h in [&demo, &train] {
+        assert!(h.contains("OUT/<run.name>"), "{h}");
+    }
+}
+
 #[test]
 fn info_prints_the_model_and_refuses_unknown_models_and_bad_configs() {
     let j = ok(&["info", "--model", "tiny", "--json"]).json_line();
@@ -258,7 +284,7 @@ fn info_prints_the_model_and_refuses_unknown_models_and_bad_configs() {
     assert!(j["macs"].as_u64().unwrap() > 0, "{j}");
     let table = ok(&["info", "--model", "tiny"]).stdout;
     assert!(table.contains(&j["parameters"].to_string()), "{table}");
-    fails(&["info", "--model", "bogus"], &["unknown --model `bogus`"]);
+    usage(&["info", "--model", "bogus"], "invalid value 'bogus'");
     let t = Tmp::new("info");
     let missing = t.join("missing.toml");
     fails(&["info", "--config", &arg(&missing)], &["missing.toml"]);
@@ -304,7 +330,7 @@ fn score_gives_the_metrics_and_never_overwrites_its_inputs() {
         "--json",
         "--per-item",
         &arg(&items),
-        "--export",
+        "--out",
         &arg(&export),
     ])))
     .json_line();
@@ -315,19 +341,23 @@ fn score_gives_the_metrics_and_never_overwrites_its_inputs() {
     );
     assert_eq!(read(&items).lines().count(), 204);
     assert_eq!(read_json(&export).as_array().unwrap().len(), 204);
+    // The old spelling of --out still works (a hidden alias for one release).
+    let old = t.join("old.json");
+    ok(&strs(&with(&["--preds", &p, "--export", &arg(&old)])));
+    assert_eq!(read(&old), read(&export));
 
     // Outputs naming an input are refused, the input untouched (also
     // spelled another way).
     let before = std::fs::read(&preds).unwrap();
     let other = arg(&t.0.join(".").join("preds.json"));
-    for flag in ["--export", "--per-item"] {
+    for flag in ["--out", "--per-item"] {
         fails(
             &strs(&with(&["--preds", &p, flag, &other])),
             &["preds.json", flag, "--preds"],
         );
     }
     fails(
-        &strs(&with(&["--preds", &p, "--export", &ann])),
+        &strs(&with(&["--preds", &p, "--out", &ann])),
         &["--annotations"],
     );
     assert_eq!(std::fs::read(&preds).unwrap(), before);
@@ -676,19 +706,7 @@ fn baseline_and_data_check_work_on_a_synthetic_folder() {
     let o = ok(&["baseline", "--policy", "oracle", "--data", &arg(&w)]).json_line();
     assert_eq!(o["sr"].as_f64(), Some(100.0), "{o}");
     // The scorer agrees with the baseline's own means.
-    let s = ok(&[
-        "score",
-        "--task",
-        "r2r",
-        "--connectivity",
-        &arg(&w.join("connectivity")),
-        "--annotations",
-        &arg(&w.join("R2R/R2R_val_unseen.json")),
-        "--preds",
-        &arg(&preds),
-        "--json",
-    ])
-    .json_line();
+    let s = score_by_files(&w, &preds);
     assert_eq!(s["sr"], means["sr"]);
 
     // --out never overwrites the annotations it reads.
@@ -745,6 +763,277 @@ fn baseline_and_data_check_work_on_a_synthetic_folder() {
     usage(&["data", "check", "--task", "r2r"], "--data");
 }
 
+/// `--data DIR` names the dataset on every command that reads one, each
+/// single file overridable; `--json` ends stdout with one JSON object of the
+/// figures the text shows.
+#[test]
+fn data_folder_and_json_on_every_reading_command() {
+    let t = Tmp::new("vocabulary");
+    let w = t.join("world");
+    let d = arg(&w);
+    // synth --json --stats: one line, the counts and the statistics.
+    let o = ok(&[
+        "synth",
+        "--out",
+        &d,
+        "--houses",
+        "3",
+        "--train-paths",
+        "2",
+        "--unseen-paths",
+        "2",
+        "--logit-dim",
+        "0",
+        "--seed",
+        "3",
+        "--stats",
+        "--json",
+    ]);
+    assert_eq!(o.stdout.lines().count(), 1, "{}", o.stdout);
+    let j = o.json_line();
+    assert_eq!(j["scans"].as_u64(), Some(3), "{j}");
+    assert_eq!(j["stats"]["synthetic"]["scans"].as_u64(), Some(3), "{j}");
+    assert!(j["r2r_paths"].as_u64().unwrap() > 0, "{j}");
+
+    // baseline --json: the same JSON line as without it, alone.
+    let preds = t.join("preds.json");
+    let b = ok(&[
+        "baseline",
+        "--policy",
+        "forward",
+        "--data",
+        &d,
+        "--out",
+        &arg(&preds),
+        "--json",
+    ]);
+    assert_eq!(b.stdout.lines().count(), 1, "{}", b.stdout);
+    let plain = ok(&["baseline", "--policy", "forward", "--data", &d]);
+    assert!(plain.stdout.contains("| forward |"), "{}", plain.stdout);
+    assert_eq!(plain.json_line(), b.json_line());
+    let means = b.json_line();
+
+    // score --data: the folder's connectivity and R2R_<split>.json, as if
+    // named one by one; an override replaces the folder's file.
+    let by_files = score_by_files(&w, &preds);
+    let by_data = ok(&[
+        "score",
+        "--task",
+        "r2r",
+        "--data",
+        &d,
+        "--preds",
+        &arg(&preds),
+        "--json",
+    ]);
+    assert_eq!(by_data.json_line(), by_files);
+    assert_eq!(by_data.json_line()["sr"], means["sr"]);
+    let table = ok(&[
+        "score",
+        "--task",
+        "r2r",
+        "--data",
+        &d,
+        "--preds",
+        &arg(&preds),
+    ])
+    .stdout;
+    assert!(
+        table.contains(&format!("{:.2}", means["sr"].as_f64().unwrap())),
+        "{table}"
+    );
+    let overridden = ok(&[
+        "score",
+        "--task",
+        "r2r",
+        "--data",
+        &d,
+        "--split",
+        "val_seen",
+        "--annotations",
+        &arg(&w.join("R2R/R2R_val_unseen.json")),
+        "--preds",
+        &arg(&preds),
+        "--json",
+    ]);
+    assert_eq!(overridden.json_line(), by_files);
+    // A split the folder lacks, a folder without connectivity, and an
+    // output naming the --data annotations: data errors naming the file.
+    fails(
+        &[
+            "score",
+            "--task",
+            "r2r",
+            "--data",
+            &d,
+            "--split",
+            "val_nowhere",
+            "--preds",
+            &arg(&preds),
+        ],
+        &["R2R_val_nowhere.json", "--annotations"],
+    );
+    fails(
+        &[
+            "score",
+            "--task",
+            "r2r",
+            "--data",
+            &arg(&t.join("nowhere")),
+            "--preds",
+            &arg(&preds),
+        ],
+        &["nowhere", "connectivity"],
+    );
+    let ann = w.join("R2R/R2R_val_unseen.json");
+    let before = read(&ann);
+    fails(
+        &[
+            "score",
+            "--task",
+            "r2r",
+            "--data",
+            &d,
+            "--preds",
+            &arg(&preds),
+            "--out",
+            &arg(&ann),
+        ],
+        &["R2R_val_unseen.json", "--out", "annotations"],
+    );
+    assert_eq!(read(&ann), before);
+    // Without --data the files are required: a usage error.
+    usage(
+        &["score", "--task", "r2r", "--preds", &arg(&preds)],
+        "--connectivity",
+    );
+    usage(
+        &[
+            "score",
+            "--task",
+            "r2r",
+            "--connectivity",
+            &d,
+            "--preds",
+            &arg(&preds),
+        ],
+        "--annotations",
+    );
+
+    // env candidates --data: the same table as --connectivity.
+    let scan = read(&w.join("connectivity/scans.txt"))
+        .lines()
+        .next()
+        .unwrap()
+        .to_string();
+    let e = ok(&["env", "candidates", "--data", &d, "--scan", &scan, "--json"]);
+    let e2 = ok(&[
+        "env",
+        "candidates",
+        "--connectivity",
+        &arg(&w.join("connectivity")),
+        "--scan",
+        &scan,
+        "--json",
+    ]);
+    assert_eq!(e.json_line(), e2.json_line());
+    assert!(!e.json_line().as_object().unwrap().is_empty());
+
+    // viz and report --data, with --json.
+    let first = read_json(&preds)[0]["instr_id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let svg = t.join("map.svg");
+    let v = ok(&[
+        "viz",
+        "--data",
+        &d,
+        "--preds",
+        &arg(&preds),
+        "--instr-id",
+        &first,
+        "--out",
+        &arg(&svg),
+        "--json",
+    ]);
+    let vj = v.json_line();
+    assert_eq!(vj["instr_id"].as_str(), Some(first.as_str()), "{vj}");
+    assert!(
+        vj["success"].is_boolean() && vj["metrics"].is_object(),
+        "{vj}"
+    );
+    assert!(read(&svg).contains("<svg"));
+    let text = ok(&[
+        "viz",
+        "--data",
+        &d,
+        "--preds",
+        &arg(&preds),
+        "--instr-id",
+        &first,
+        "--out",
+        &arg(&svg),
+    ])
+    .stdout;
+    let word = if vj["success"] == true {
+        "success"
+    } else {
+        "failure"
+    };
+    assert!(
+        text.contains(word) && text.contains(vj["outcome"].as_str().unwrap()),
+        "{text} vs {vj}"
+    );
+    let rep = t.join("report");
+    let r = ok(&[
+        "report",
+        "--preds",
+        &arg(&preds),
+        "--data",
+        &d,
+        "--gallery",
+        "1",
+        "--out",
+        &arg(&rep),
+        "--json",
+    ])
+    .json_line();
+    assert_eq!(
+        r["index"].as_str(),
+        Some(arg(&rep.join("index.html")).as_str()),
+        "{r}"
+    );
+    assert!(r["maps"].as_u64().unwrap() > 0, "{r}");
+    assert!(rep.join("index.html").is_file());
+
+    // data check --json: the findings, and the exit status still says
+    // whether a run would fail.
+    let c = ok(&["data", "check", "--task", "r2r", "--data", &d, "--json"]).json_line();
+    assert_eq!(
+        (c["ok"].as_bool(), c["errors"].as_u64()),
+        (Some(true), Some(0)),
+        "{c}"
+    );
+    assert!(!c["findings"].as_array().unwrap().is_empty(), "{c}");
+    write(&ann, &before[..before.len() / 2]);
+    let bad = fails(
+        &["data", "check", "--task", "r2r", "--data", &d, "--json"],
+        &["problem"],
+    );
+    let c = bad.json_line();
+    assert_eq!(c["ok"].as_bool(), Some(false), "{c}");
+    assert!(
+        c["findings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|f| f["level"] == "error"
+                && f["area"].as_str().unwrap().contains("R2R_val_unseen.json")),
+        "{c}"
+    );
+}
+
 // ------------------------------------------- training, run folders, eval
 
 #[test]
@@ -765,10 +1054,16 @@ fn train_refuses_a_used_run_folder_unless_resume_or_force() {
     assert!(records(&log)
         .iter()
         .any(|r| r["eval"] == true && r["val_unseen"]["sr"].is_f64()));
+    // The weights file is the one the manifest names (its name carries a hash).
+    let weights_name = read_json(&out.join("last.json"))["model"]["name"]
+        .as_str()
+        .expect("the manifest names its weights file")
+        .to_string();
+    assert!(weights_name.ends_with(".safetensors"), "{weights_name}");
     for f in [
         "config.toml",
         "last.json",
-        "last.model.safetensors",
+        &weights_name,
         "best.json",
         "world/synth.json",
     ] {
@@ -813,14 +1108,14 @@ fn train_refuses_a_used_run_folder_unless_resume_or_force() {
     let before = snapshot(&out);
     fails(&["train", "--config", &c, "--resume"], &["last.json"]);
     assert_eq!(snapshot(&out), before);
-    let weights = out.join("last.model.safetensors");
+    let weights = out.join(&weights_name);
     write(&manifest, &m);
     let w = std::fs::read(&weights).unwrap();
     std::fs::write(&weights, &w[..w.len() - 8]).unwrap();
     let before = snapshot(&out);
     fails(
         &["train", "--config", &c, "--resume"],
-        &["last.model.safetensors", "truncated"],
+        &[&weights_name, "truncated"],
     );
     assert_eq!(snapshot(&out), before);
     assert_eq!(steps_of(&log, "finetune"), [1, 2, 3]);
@@ -949,11 +1244,115 @@ fn pretrain_then_train_resume_continues_and_pretrain_never_clobbers_a_run() {
         &["pretrain", "--config", &c, "--resume"],
         &["nothing to resume", "pretrain_last.json"],
     );
-    ok(&["pretrain", "--config", &c, "--force", "--quiet"]);
+    let j = ok(&["pretrain", "--config", &c, "--force", "--quiet", "--json"]);
+    assert_eq!(j.stdout.lines().count(), 1, "{}", j.stdout);
+    let j = j.json_line();
+    assert_eq!(j["pretrain"]["steps"].as_u64(), Some(2), "{j}");
+    assert!(
+        j["pretrain"]["samples_per_s"].as_f64().unwrap() > 0.0,
+        "{j}"
+    );
+    assert_eq!(
+        j["checkpoint"].as_str(),
+        Some(arg(&out.join("pretrain_last")).as_str()),
+        "{j}"
+    );
     assert_eq!(steps_of(&log, "pretrain"), [1, 2]);
     assert!(
         !out.join("last.json").exists(),
         "--force starts the whole run over"
+    );
+}
+
+/// `train --out DIR` puts the run in DIR/<run.name>, the naming `demo
+/// --out DIR` gives its agents; `--json` ends with the figures; `eval` of
+/// its checkpoint uses that run's world, and `pretrain --out` claims the
+/// same folder.
+#[test]
+fn train_out_names_the_run_folder_as_demo_does() {
+    let t = Tmp::new("train_out");
+    let preset_dir = t.join("preset_dir");
+    let cfg = t.join("tiny.toml");
+    write(&cfg, &preset(&preset_dir, 1, 1, 5));
+    let c = arg(&cfg);
+    let runs = t.join("runs");
+    let o = ok(&[
+        "train",
+        "--config",
+        &c,
+        "--out",
+        &arg(&runs),
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(o.stdout.lines().count(), 1, "{}", o.stdout);
+    let j = o.json_line();
+    let run = runs.join("tiny");
+    assert_eq!(j["run_folder"].as_str(), Some(arg(&run).as_str()), "{j}");
+    assert_eq!(j["finetune"]["steps"].as_u64(), Some(1), "{j}");
+    assert_eq!(j["pretrain"]["steps"].as_u64(), Some(1), "{j}");
+    let ev = &j["evals"][0];
+    assert_eq!(
+        (ev["split"].as_str(), ev["task"].as_str()),
+        (Some("val_unseen"), Some("r2r")),
+        "{j}"
+    );
+    assert!(
+        ev["sr"].is_f64() && ev["episodes"].as_u64().unwrap() > 0,
+        "{j}"
+    );
+    for f in [
+        "config.toml",
+        "last.json",
+        "best.json",
+        "log.jsonl",
+        "world/synth.json",
+    ] {
+        assert!(run.join(f).is_file(), "{f}");
+    }
+    assert!(
+        !preset_dir.exists(),
+        "--out replaces the preset's run.out_dir"
+    );
+    // The text output names the same folder.
+    fails(
+        &["train", "--config", &c, "--out", &arg(&runs)],
+        &[&arg(&run), "holds a run"],
+    );
+    fails(
+        &["pretrain", "--config", &c, "--out", &arg(&runs)],
+        &[&arg(&run), "holds a run"],
+    );
+    // eval of the run's checkpoint: its own world, not the preset's folder.
+    let e = ok(&[
+        "eval",
+        "--config",
+        &c,
+        "--checkpoint",
+        &arg(&run.join("best")),
+        "--json",
+    ])
+    .json_line();
+    assert_eq!(e["episodes"], ev["episodes"], "{e}");
+    assert!(
+        !preset_dir.exists(),
+        "eval reads the checkpoint's run folder"
+    );
+    let r = ok(&[
+        "train",
+        "--config",
+        &c,
+        "--out",
+        &arg(&runs),
+        "--resume",
+        "--quiet",
+    ]);
+    assert!(r.stdout.contains("finetune: 0 steps"), "{}", r.stdout);
+    assert!(
+        r.stdout
+            .contains(&format!("checkpoints: {}/last.*", arg(&run))),
+        "{}",
+        r.stdout
     );
 }
 
@@ -973,7 +1372,7 @@ fn eval_scores_a_checkpoint_on_the_run_world_only() {
         &c,
         "--checkpoint",
         &best,
-        "--submit",
+        "--out",
         &arg(&sub),
     ]);
     assert!(e.stdout.contains("val_unseen"), "{}", e.stdout);
@@ -984,6 +1383,34 @@ fn eval_scores_a_checkpoint_on_the_run_world_only() {
     let preds = read_json(&sub);
     assert_eq!(preds.as_array().unwrap().len(), n);
     assert!(preds[0]["instr_id"].is_string() && preds[0]["trajectory"].is_array());
+    // The old spelling --submit still works; --json ends with the figures.
+    let old = t.join("old.json");
+    let j = ok(&[
+        "eval",
+        "--config",
+        &c,
+        "--checkpoint",
+        &best,
+        "--submit",
+        &arg(&old),
+        "--json",
+    ]);
+    assert_eq!(read(&old), read(&sub));
+    assert_eq!(j.stdout.lines().count(), 1, "{}", j.stdout);
+    let j = j.json_line();
+    assert_eq!(
+        (j["split"].as_str(), j["task"].as_str()),
+        (Some("val_unseen"), Some("r2r")),
+        "{j}"
+    );
+    assert_eq!(j["episodes"].as_u64(), Some(n as u64), "{j}");
+    assert!(j["sr"].is_f64() && j["spl"].is_f64(), "{j}");
+    assert_eq!(j["predictions"].as_str(), Some(arg(&old).as_str()), "{j}");
+    let text = e.stdout.lines().next().unwrap().to_string();
+    assert!(
+        text.contains(&format!("SR {:.1}", j["sr"].as_f64().unwrap())),
+        "{text} vs {j}"
+    );
     ok(&[
         "eval",
         "--config",
@@ -1004,19 +1431,11 @@ fn eval_scores_a_checkpoint_on_the_run_world_only() {
     );
     assert_eq!(snapshot(&out.join("world")), world);
 
-    // --submit never overwrites an input.
+    // --out never overwrites an input.
     let before = read(&cfg);
     fails(
-        &[
-            "eval",
-            "--config",
-            &c,
-            "--checkpoint",
-            &best,
-            "--submit",
-            &c,
-        ],
-        &["--submit", "--config"],
+        &["eval", "--config", &c, "--checkpoint", &best, "--out", &c],
+        &["--out", "--config"],
     );
     fails(
         &[
@@ -1025,7 +1444,7 @@ fn eval_scores_a_checkpoint_on_the_run_world_only() {
             &c,
             "--checkpoint",
             &best,
-            "--submit",
+            "--out",
             &format!("{best}.json"),
         ],
         &["--checkpoint"],

@@ -338,7 +338,7 @@ fn tiny_checkpoint(dir: &std::path::Path) -> std::path::PathBuf {
 }
 
 fn edit_manifest(base: &std::path::Path, edit: impl FnOnce(&mut Value)) {
-    let path = checkpoint::paths(base).0;
+    let path = checkpoint::manifest_path(base);
     let mut v: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     edit(&mut v);
     std::fs::write(&path, v.to_string()).unwrap();
@@ -349,7 +349,7 @@ fn manifest_model_configs_are_checked_before_any_model_is_built() {
     let tmp = Tmp::new("manifest_ranges");
     let base = tiny_checkpoint(&tmp.0);
     let device = Device::default();
-    let manifest = checkpoint::paths(&base).0.display().to_string();
+    let manifest = checkpoint::manifest_path(&base).display().to_string();
     let tiny = NavModelConfig::tiny();
     assert!(checkpoint::load_nav(&base, Some(&tiny), &device).is_ok());
     let load = |edit: &dyn Fn(&mut Value)| {
@@ -394,20 +394,31 @@ fn unknown_manifest_keys_are_refused() {
     let tmp = Tmp::new("manifest_keys");
     let device = Device::default();
     let base = tiny_checkpoint(&tmp.0);
-    let manifest = checkpoint::paths(&base).0.display().to_string();
+    let manifest = checkpoint::manifest_path(&base).display().to_string();
     edit_manifest(&base, |v| v["notes"] = json!("x"));
     assert_eq!(
         checkpoint::load_nav(&base, None, &device).err().expect("refused").to_string(),
-        format!("{manifest}: malformed manifest: unknown field `notes`, expected one of `format`, `version`, `model_config`, `param_ids`, `model`, `optimizer`, `state`")
+        format!("{manifest}: key `notes`: malformed manifest: unknown field `notes`, expected one of `format`, `version`, `model_config`, `param_ids`, `model`, `optimizer`, `state`")
     );
     for (edit, start) in [
         (
             (|v: &mut Value| v["model_config"]["hiden"] = json!(3)) as fn(&mut Value),
-            "malformed manifest: unknown field `hiden`, expected one of `hidden`,",
+            "key `model_config.hiden`: malformed manifest: unknown field `hiden`, expected one of `hidden`,",
         ),
         (
             |v: &mut Value| v["model"]["size"] = json!(3),
-            "malformed manifest: unknown field `size`, expected one of `name`, `bytes`, `fnv1a`",
+            "key `model.size`: malformed manifest: unknown field `size`, expected one of `name`, `bytes`, `fnv1a`",
+        ),
+        // A wrong type or a missing field names its key too.
+        (
+            |v: &mut Value| v["model"]["bytes"] = json!("many"),
+            "key `model.bytes`: malformed manifest: invalid type: string \"many\", expected u64",
+        ),
+        (
+            |v: &mut Value| {
+                v.as_object_mut().unwrap().remove("param_ids");
+            },
+            "key `(top level)`: malformed manifest: missing field `param_ids`",
         ),
     ] {
         let base = tiny_checkpoint(&tmp.0);

@@ -256,6 +256,7 @@ fn short_run_on_a_folder_trains_and_evaluates() {
             quiet: true,
             no_checkpoints: false,
             stop_after: None,
+            ..RunOptions::scratch()
         },
     )
     .unwrap();
@@ -265,7 +266,9 @@ fn short_run_on_a_folder_trains_and_evaluates() {
     assert_eq!(r.finetune.losses.len(), 3);
     assert!(r.finetune.losses.iter().all(|(_, l)| l.is_finite()));
     assert!(out.join("last.json").exists());
-    assert!(out.join("best.model.safetensors").exists());
+    assert!(cosmo::train::checkpoint::weights_path(&out.join("best"))
+        .unwrap()
+        .exists());
     let n = data.split("val_unseen").unwrap().len();
     assert_eq!(r.evals[0].episodes, n);
 

@@ -66,6 +66,7 @@ fn tiny_run_trains_and_evaluates() {
             quiet: true,
             no_checkpoints: false,
             stop_after: None,
+            ..RunOptions::scratch()
         },
     )
     .unwrap();
@@ -83,7 +84,10 @@ fn tiny_run_trains_and_evaluates() {
     let ev = &out.evals[0];
     assert_eq!(ev.episodes, data.split("val_unseen").unwrap().len());
     assert_r2r_means_recounted(&data, ev);
-    assert!(dir.join("last.json").exists() && dir.join("best.model.safetensors").exists());
+    assert!(dir.join("last.json").exists());
+    assert!(cosmo::train::checkpoint::weights_path(&dir.join("best"))
+        .unwrap()
+        .exists());
     let log = cosmo::train::log::JsonlLog::read(&dir.join("log.jsonl"));
     assert_eq!(
         log.iter()

@@ -99,6 +99,7 @@ fn opts(resume: bool, stop_after: Option<u64>) -> RunOptions {
         quiet: true,
         no_checkpoints: false,
         stop_after,
+        ..RunOptions::scratch()
     }
 }
 
@@ -168,7 +169,8 @@ fn damaged_and_foreign_checkpoints_are_refused() {
     assert!(e.contains("model_config") && e.contains("hidden"), "{e}");
 
     // A truncated weights file is refused with the expected and found sizes.
-    let (manifest, weights, _) = checkpoint::paths(&base);
+    let manifest = checkpoint::manifest_path(&base);
+    let weights = checkpoint::weights_path(&base).unwrap();
     let bytes = std::fs::read(&weights).unwrap();
     std::fs::write(&weights, &bytes[..bytes.len() / 2]).unwrap();
     let e = checkpoint::load_nav(&base, None, &device)

@@ -293,6 +293,7 @@ optim = { lr = 1e-3, warmup = 0, weight_decay = 0.0, grad_clip = 5.0 }
             quiet: true,
             no_checkpoints: false,
             stop_after: None,
+            ..RunOptions::scratch()
         },
     )
     .unwrap();
@@ -459,6 +460,7 @@ optim = { lr = 1e-3, warmup = 2, weight_decay = 0.01, grad_clip = 1.0 }
         quiet: true,
         no_checkpoints: false,
         stop_after,
+        ..RunOptions::scratch()
     };
     let (a, b) = (Tmp::new("reverie_resume_a"), Tmp::new("reverie_resume_b"));
     let (cfg_a, data_a) = prepare(&config(&a.0, body)).unwrap();

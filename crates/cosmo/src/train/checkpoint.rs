@@ -1,12 +1,17 @@
 //! Checkpoints: the model as safetensors (burn-store), the AdamW state as a
-//! burnpack, and a JSON manifest written last. The manifest names both
-//! files with their sizes and FNV-1a hashes, the model config and the
-//! parameter ids the optimizer state is keyed by, and the trainer state
-//! (step, data order, best score), so a checkpoint is either complete and
-//! consistent or refused with a message saying which file is wrong.
+//! burnpack, and a JSON manifest. The manifest names both files with their
+//! sizes and FNV-1a hashes, the model config and the parameter ids the
+//! optimizer state is keyed by, and the trainer state (step, data order,
+//! best score), so a checkpoint is either complete and consistent or refused
+//! with a message saying which file is wrong.
 //!
-//! Every file goes to a temporary name and is renamed into place, so a crash
-//! never leaves a half-written file under a final name.
+//! Kill safety: the data files are named by their hash
+//! (`last.model.<fnv1a>.safetensors`), so a new checkpoint never writes over
+//! the files the current manifest names. Each file is written atomically
+//! (`vln::atomic`: temp file, fsync, rename, fsync of the folder) and the
+//! manifest is renamed into place last: that rename is the one commit point.
+//! Only after it are the previous version's files removed. A crash at any
+//! moment leaves either the old checkpoint or the new one, whole.
 
 use std::path::{Path, PathBuf};
 
@@ -20,6 +25,7 @@ use crate::config::NavModelConfig;
 use crate::error::CosmoError;
 use crate::model::NavModel;
 
+use super::failpoint;
 use super::schedule::param_ids;
 
 const FORMAT: &str = "cosmo-checkpoint";
@@ -68,15 +74,61 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<(), CosmoError> {
     vln::atomic::write_atomic(path, bytes).map_err(|e| err(format!("cannot write: {e}")))
 }
 
-/// The three files of checkpoint `base` (e.g. `runs/x/last`).
-pub fn paths(base: &Path) -> (PathBuf, PathBuf, PathBuf) {
+/// The manifest of checkpoint `base` (e.g. `runs/x/last` or `runs/x/last.json`).
+pub fn manifest_path(base: &Path) -> PathBuf {
+    PathBuf::from(format!("{}.json", stem(base)))
+}
+
+/// `base` without a trailing `.json`.
+fn stem(base: &Path) -> String {
     let s = base.display().to_string();
-    let s = s.strip_suffix(".json").unwrap_or(&s).to_string();
-    (
-        PathBuf::from(format!("{s}.json")),
-        PathBuf::from(format!("{s}.model.safetensors")),
-        PathBuf::from(format!("{s}.optim.bpk")),
-    )
+    s.strip_suffix(".json").unwrap_or(&s).to_string()
+}
+
+/// Whether `name` (a file name) is a data file of checkpoint `stem_name`:
+/// `STEM.model.*` or `STEM.optim.*`, any version (legacy unhashed names too).
+fn is_data_file(stem_name: &str, name: &str) -> bool {
+    ["model", "optim"].iter().any(|kind| {
+        name.strip_prefix(stem_name)
+            .and_then(|r| r.strip_prefix('.'))
+            .and_then(|r| r.strip_prefix(kind))
+            .is_some_and(|r| r.starts_with('.'))
+    })
+}
+
+/// Every file of checkpoint `base` that exists: its manifest and the data
+/// files of every version (the committed one and any a crash left behind).
+pub fn files(base: &Path) -> Vec<PathBuf> {
+    let manifest = manifest_path(base);
+    let dir = folder(&manifest);
+    let stem_name = file_name(Path::new(&stem(base)));
+    let mut all: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .into_iter()
+        .flatten()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| is_data_file(&stem_name, &file_name(p)))
+        .collect();
+    all.sort();
+    if manifest.exists() {
+        all.insert(0, manifest);
+    }
+    all
+}
+
+/// The weights file the committed manifest of `base` names.
+pub fn weights_path(base: &Path) -> Result<PathBuf, CosmoError> {
+    let m = read_manifest(base)?;
+    Ok(folder(&manifest_path(base)).join(m.model.name))
+}
+
+fn folder(file: &Path) -> PathBuf {
+    file.parent().map(Path::to_path_buf).unwrap_or_default()
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
 }
 
 /// The model's weights as safetensors bytes.
@@ -92,7 +144,8 @@ pub fn model_bytes<M: ModuleSnapshot>(model: &M) -> Result<Vec<u8>, CosmoError> 
     })
 }
 
-/// Saves a checkpoint; the manifest is written last.
+/// Saves a checkpoint: the data files under their hashes, then the manifest
+/// (the commit point), then the previous version's files are removed.
 pub fn save<M: ModuleSnapshot>(
     base: &Path,
     model: &M,
@@ -100,22 +153,30 @@ pub fn save<M: ModuleSnapshot>(
     optim: Option<&ModuleOptimizer>,
     state: serde_json::Value,
 ) -> Result<(), CosmoError> {
-    let (manifest_path, model_path, optim_path) = paths(base);
-    let entry = |p: &Path, bytes: &[u8]| FileEntry {
-        name: p.file_name().unwrap().to_string_lossy().to_string(),
-        bytes: bytes.len() as u64,
-        fnv1a: fnv1a(bytes),
+    let manifest_path = manifest_path(base);
+    let dir = folder(&manifest_path);
+    let stem_name = file_name(Path::new(&stem(base)));
+    let label = format!("checkpoint:{stem_name}");
+    // Writes one data file under its hash and returns its manifest entry.
+    let put = |kind: &str, ext: &str, bytes: &[u8]| -> Result<FileEntry, CosmoError> {
+        let hash = fnv1a(bytes);
+        let name = format!("{stem_name}.{kind}.{hash}.{ext}");
+        atomic_write(&dir.join(&name), bytes)?;
+        failpoint::stall(&format!("{label}:{kind}"));
+        Ok(FileEntry {
+            name,
+            bytes: bytes.len() as u64,
+            fnv1a: hash,
+        })
     };
-    let mb = model_bytes(model)?;
-    atomic_write(&model_path, &mb)?;
+    let model_entry = put("model", "safetensors", &model_bytes(model)?)?;
     let optimizer = match optim {
         Some(o) => {
             let ob = o.into_bytes().map_err(|e| CosmoError::Load {
-                file: optim_path.display().to_string(),
-                detail: format!("cannot serialise optimizer: {e:?}"),
+                file: manifest_path.display().to_string(),
+                detail: format!("cannot serialise the optimizer state: {e:?}"),
             })?;
-            atomic_write(&optim_path, &ob)?;
-            Some(entry(&optim_path, &ob))
+            Some(put("optim", "bpk", &ob)?)
         }
         None => None,
     };
@@ -127,16 +188,32 @@ pub fn save<M: ModuleSnapshot>(
             .into_iter()
             .map(|(id, _)| id.val())
             .collect(),
-        model: entry(&model_path, &mb),
+        model: model_entry,
         optimizer,
         state,
     };
-    atomic_write(
-        &manifest_path,
-        serde_json::to_string_pretty(&manifest)
-            .expect("manifest serialises")
-            .as_bytes(),
-    )
+    let text = serde_json::to_string_pretty(&manifest).map_err(|e| CosmoError::Load {
+        file: manifest_path.display().to_string(),
+        detail: format!("cannot serialise the manifest: {e}"),
+    })?;
+    atomic_write(&manifest_path, text.as_bytes())?;
+    failpoint::stall(&format!("{label}:manifest"));
+    // Committed: the files of earlier versions are garbage now.
+    let keep: Vec<&str> = std::iter::once(manifest.model.name.as_str())
+        .chain(manifest.optimizer.as_ref().map(|o| o.name.as_str()))
+        .collect();
+    for old in files(base).into_iter().skip(1) {
+        if !keep.contains(&file_name(&old).as_str()) {
+            std::fs::remove_file(&old).map_err(|e| CosmoError::Load {
+                file: old.display().to_string(),
+                detail: format!("cannot remove a superseded checkpoint file: {e}"),
+            })?;
+        }
+    }
+    vln::atomic::sync_dir(Some(&dir)).map_err(|e| CosmoError::Load {
+        file: dir.display().to_string(),
+        detail: format!("cannot flush the folder: {e}"),
+    })
 }
 
 fn read_checked(dir: &Path, entry: &FileEntry, what: &str) -> Result<Vec<u8>, CosmoError> {
@@ -165,9 +242,9 @@ fn read_checked(dir: &Path, entry: &FileEntry, what: &str) -> Result<Vec<u8>, Co
     Ok(bytes)
 }
 
-/// Reads and validates a manifest (any of the three paths, or the base).
+/// Reads and validates the manifest of checkpoint `base` (or `base.json`).
 pub fn read_manifest(base: &Path) -> Result<Manifest, CosmoError> {
-    let (manifest_path, _, _) = paths(base);
+    let manifest_path = manifest_path(base);
     let file = manifest_path.display().to_string();
     let text = std::fs::read_to_string(&manifest_path).map_err(|e| CosmoError::Load {
         file: file.clone(),
@@ -191,9 +268,16 @@ pub fn read_manifest(base: &Path) -> Result<Manifest, CosmoError> {
             detail: format!("expected checkpoint version {VERSION}"),
         });
     }
-    let m: Manifest = serde_json::from_value(v).map_err(|e| CosmoError::Load {
-        file: file.clone(),
-        detail: format!("malformed manifest: {e}"),
+    let m: Manifest = serde_path_to_error::deserialize(v).map_err(|e| {
+        let key = match e.path().to_string() {
+            p if p == "." => "(top level)".to_string(),
+            p => p,
+        };
+        CosmoError::Config {
+            file: file.clone(),
+            key,
+            detail: format!("malformed manifest: {}", e.inner()),
+        }
     })?;
     let bad = |key: String, detail: String| CosmoError::Config {
         file: file.clone(),
@@ -262,7 +346,7 @@ fn same_config(base: &Path, want: &NavModelConfig, got: &NavModelConfig) -> Resu
         })
         .collect();
     Err(CosmoError::Config {
-        file: paths(base).0.display().to_string(),
+        file: manifest_path(base).display().to_string(),
         key: "model_config".into(),
         detail: format!("checkpoint of a different model: {}", diff.join(", ")),
     })
@@ -278,6 +362,8 @@ pub fn load_nav(
     if let Some(want) = expect {
         same_config(base, want, &m.model_config)?;
     }
+    // A damaged weights file is refused before the model is allocated.
+    read_checked(&folder(&manifest_path(base)), &m.model, "model weights")?;
     let model = m.model_config.init(device);
     if m.state.get("phase").and_then(serde_json::Value::as_str) == Some("pretrain") {
         // Pretraining checkpoints hold the navigation model under `nav.`
@@ -310,11 +396,8 @@ fn load_inner<M: ModuleSnapshot>(
     nav_of_pretrain: bool,
 ) -> Result<Loaded<M>, CosmoError> {
     let manifest = read_manifest(base)?;
-    let (manifest_path, _, _) = paths(base);
-    let dir = manifest_path
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_default();
+    let manifest_path = manifest_path(base);
+    let dir = folder(&manifest_path);
     let file = manifest_path.display().to_string();
     if let Some(want) = expect {
         same_config(base, want, &manifest.model_config)?;
@@ -375,4 +458,31 @@ fn load_inner<M: ModuleSnapshot>(
         optimizer,
         manifest,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::is_data_file;
+
+    #[test]
+    fn data_files_belong_to_their_own_checkpoint_only() {
+        for name in [
+            "last.model.0123456789abcdef.safetensors",
+            "last.optim.0123456789abcdef.bpk",
+            "last.model.safetensors",
+            "last.optim.bpk",
+        ] {
+            assert!(is_data_file("last", name), "{name}");
+        }
+        for name in [
+            "pretrain_last.model.0123456789abcdef.safetensors",
+            "last.json",
+            "last.modelx.safetensors",
+            "lastmodel.safetensors",
+            "best.model.0123456789abcdef.safetensors",
+            ".last.model.0123456789abcdef.safetensors.tmp12",
+        ] {
+            assert!(!is_data_file("last", name), "{name}");
+        }
+    }
 }

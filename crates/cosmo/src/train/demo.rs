@@ -164,6 +164,7 @@ fn run_agent(
             quiet,
             no_checkpoints: false,
             stop_after: None,
+            nan_policy: super::trainer::NanPolicy::Stop,
         },
     )?;
     let valid = outcome.model.valid();

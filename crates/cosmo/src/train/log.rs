@@ -1,6 +1,6 @@
 //! Run logging: one JSON object per line (append-only JSONL; a resumed run
 //! first drops the records past its checkpoint so the log matches the
-//! weights), and a progress bar with loss, lr, steps/s and ETA. When stderr
+//! weights, and any line a crash tore), and a progress bar with loss, lr, steps/s and ETA. When stderr
 //! is not a terminal the bar is replaced by a plain line every few seconds,
 //! so piped runs still show progress.
 
@@ -22,7 +22,8 @@ pub struct JsonlLog {
 impl JsonlLog {
     /// Opens `path` for appending, keeping only records whose `step` is at
     /// most `keep_until` (all records when None; a fresh file when Some(0)
-    /// and the phase restarts).
+    /// and the phase restarts). A line that is not a JSON object (a record
+    /// torn by a crash or power cut) is dropped, with a note.
     pub fn open(path: &Path, keep_until: Option<(&str, u64)>) -> Result<Self, CosmoError> {
         let err = |e: std::io::Error| CosmoError::Load {
             file: path.display().to_string(),
@@ -31,17 +32,36 @@ impl JsonlLog {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(err)?;
         }
-        if let Some((phase, step)) = keep_until {
-            let old = std::fs::read_to_string(path).unwrap_or_default();
-            let kept: Vec<&str> = old
-                .lines()
-                .filter(|l| {
-                    let v: Value = serde_json::from_str(l).unwrap_or(Value::Null);
-                    let same = v.get("phase").and_then(|p| p.as_str()) == Some(phase);
-                    let s = v.get("step").and_then(|s| s.as_u64()).unwrap_or(0);
-                    !same || s <= step
-                })
-                .collect();
+        let old = match std::fs::read(path) {
+            Ok(b) => String::from_utf8_lossy(&b).into_owned(),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+            Err(e) => return Err(err(e)),
+        };
+        let (mut kept, mut torn, mut past) = (Vec::new(), 0usize, 0usize);
+        for line in old.lines() {
+            match serde_json::from_str::<Value>(line) {
+                Ok(v) if v.is_object() => {
+                    let later = keep_until.is_some_and(|(phase, step)| {
+                        v.get("phase").and_then(Value::as_str) == Some(phase)
+                            && v.get("step").and_then(Value::as_u64).unwrap_or(0) > step
+                    });
+                    if later {
+                        past += 1;
+                    } else {
+                        kept.push(line);
+                    }
+                }
+                _ => torn += 1,
+            }
+        }
+        if torn > 0 {
+            note(&format!(
+                "{}: dropped {torn} torn line(s) (a crash mid-write)",
+                path.display()
+            ));
+        }
+        let clean = old.is_empty() || old.ends_with('\n');
+        if torn > 0 || past > 0 || !clean {
             let mut text = kept.join("\n");
             if !text.is_empty() {
                 text.push('\n');
@@ -67,14 +87,32 @@ impl JsonlLog {
         }
     }
 
+    /// Appends one record, in one write (a kill never interleaves records).
     pub fn write(&mut self, record: &Value) -> Result<(), CosmoError> {
         if let Some(f) = &mut self.file {
-            writeln!(f, "{record}").map_err(|e| CosmoError::Load {
+            let line = format!("{record}\n");
+            f.write_all(line.as_bytes()).map_err(|e| CosmoError::Load {
                 file: self.path.display().to_string(),
                 detail: e.to_string(),
             })?;
         }
         Ok(())
+    }
+
+    /// Flushes the records written so far to disk (before a checkpoint
+    /// that covers them is committed).
+    pub fn sync(&self) -> Result<(), CosmoError> {
+        if let Some(f) = &self.file {
+            f.sync_data().map_err(|e| CosmoError::Load {
+                file: self.path.display().to_string(),
+                detail: format!("cannot flush the log: {e}"),
+            })?;
+        }
+        Ok(())
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
     }
 
     /// Every record of a JSONL file (unparsable lines skipped).

@@ -70,7 +70,8 @@ impl PretrainTask {
 /// The task of a step, by mix ratio (OG and MRC last, so mixes without
 /// them draw as before).
 pub fn draw_task(cfg: &PretrainSection, rng: &mut Rng) -> PretrainTask {
-    match rng.weighted(&cfg.mix()) {
+    // The mix is checked positive when the preset is read; MLM otherwise.
+    match rng.weighted(&cfg.mix()).unwrap_or(0) {
         0 => PretrainTask::Mlm,
         1 => PretrainTask::Sap,
         2 => PretrainTask::Og,

@@ -73,21 +73,25 @@ impl Rng {
         }
     }
 
-    /// Index drawn from unnormalised non-negative weights (the last positive
-    /// one when rounding leaves a remainder).
-    pub fn weighted(&mut self, w: &[f64]) -> usize {
-        let total: f64 = w.iter().sum();
+    /// Index drawn from unnormalised weights, each with probability
+    /// proportional to its weight; a weight that is not a positive finite
+    /// number is never drawn (a NaN score must not pass for a choice), and
+    /// None when no weight is (the caller decides what that means).
+    pub fn weighted(&mut self, w: &[f64]) -> Option<usize> {
+        let usable = |x: f64| x.is_finite() && x > 0.0;
+        let total: f64 = w.iter().copied().filter(|x| usable(*x)).sum();
         let mut x = self.uniform() * total;
-        let mut last = 0;
+        let mut last = None;
         for (i, wi) in w.iter().enumerate() {
-            if *wi > 0.0 {
-                last = i;
+            if usable(*wi) {
+                last = Some(i);
                 if x < *wi {
-                    return i;
+                    return last;
                 }
                 x -= wi;
             }
         }
+        // Rounding can leave a remainder past the last weight.
         last
     }
 }
@@ -137,5 +141,30 @@ impl DataOrder {
     /// Epoch of the first sample of step `step`.
     pub fn epoch_of(&self, step: u64, size: usize) -> u64 {
         step * size as u64 / self.n.max(1) as u64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Rng;
+
+    #[test]
+    fn weighted_draws_by_weight_and_never_a_nan_one() {
+        let mut rng = Rng::stream(1, 2, 3);
+        let mut counts = [0usize; 4];
+        let n = 40_000;
+        for _ in 0..n {
+            counts[rng.weighted(&[0.0, 1.0, f64::NAN, 3.0]).unwrap()] += 1;
+        }
+        assert_eq!(counts[0] + counts[2], 0, "{counts:?}");
+        // 1 : 3 by hand; 4 standard deviations of a binomial(40000, 1/4).
+        let sd = (n as f64 * 0.25 * 0.75).sqrt();
+        assert!(
+            (counts[1] as f64 - n as f64 / 4.0).abs() < 4.0 * sd,
+            "{counts:?}"
+        );
+        for w in [vec![], vec![0.0, -1.0], vec![f64::NAN, f64::INFINITY]] {
+            assert_eq!(rng.weighted(&w), None, "{w:?}");
+        }
     }
 }

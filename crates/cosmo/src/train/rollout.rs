@@ -437,12 +437,21 @@ pub fn rollout_og(
                 Feedback::Teacher => token_of(experts[r]),
                 Feedback::Greedy => unreachable!("greedy rollouts run in `Greedy`"),
                 Feedback::Sample => {
+                    // NaN-propagating max: a NaN score makes every weight
+                    // NaN, so nothing is drawn and the step takes the argmax;
+                    // its loss is NaN too and the trainer's NaN policy acts.
                     let m = row
                         .iter()
                         .zip(ok)
                         .filter(|(_, o)| **o)
                         .map(|(s, _)| *s)
-                        .fold(f32::NEG_INFINITY, f32::max);
+                        .fold(f32::NEG_INFINITY, |a, s| {
+                            if a.is_nan() || s.is_nan() {
+                                f32::NAN
+                            } else {
+                                a.max(s)
+                            }
+                        });
                     let w: Vec<f64> = (0..g)
                         .map(|k| {
                             if ok[k] {
@@ -452,7 +461,7 @@ pub fn rollout_og(
                             }
                         })
                         .collect();
-                    rng.weighted(&w)
+                    rng.weighted(&w).unwrap_or(argmax)
                 }
             };
             if active[r] {

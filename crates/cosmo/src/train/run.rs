@@ -40,7 +40,7 @@ use super::rollout::{rollout_og, Feedback, OgLoss};
 use super::runconfig::{RunConfig, Task};
 use super::schedule::materialize;
 use super::trainer::{
-    load_phase, run_phase, save_state, PhaseSpec, PhaseSummary, StepInfo, TrainerState,
+    load_phase, run_phase, save_state, NanPolicy, PhaseSpec, PhaseSummary, StepInfo, TrainerState,
 };
 
 /// Builds the run's data by `data.source`: a synthetic world generated
@@ -160,11 +160,10 @@ pub fn run_files(out: &Path) -> Vec<PathBuf> {
     .iter()
     .map(|f| out.join(f))
     .collect();
-    for base in CHECKPOINTS {
-        let (a, b, c) = checkpoint::paths(&out.join(base));
-        all.extend([a, b, c]);
-    }
     all.retain(|p| p.exists());
+    for base in CHECKPOINTS {
+        all.extend(checkpoint::files(&out.join(base)));
+    }
     all
 }
 
@@ -201,7 +200,7 @@ fn resumable(
     let mut found = Vec::new();
     for (phase, name) in &phases {
         let base = out.join(name);
-        if checkpoint::paths(&base).0.exists() {
+        if checkpoint::manifest_path(&base).exists() {
             checkpoint::read_manifest(&base)?;
             found.push((*phase, base));
         }
@@ -373,6 +372,8 @@ pub struct RunOptions {
     pub no_checkpoints: bool,
     /// Stop fine-tuning after this many steps, as if killed (see [`PhaseSpec::stop_after`]).
     pub stop_after: Option<u64>,
+    /// What a step with a NaN or infinite loss does (see [`NanPolicy`]).
+    pub nan_policy: NanPolicy,
 }
 
 impl RunOptions {
@@ -383,6 +384,7 @@ impl RunOptions {
             quiet: true,
             no_checkpoints: true,
             stop_after: None,
+            nan_policy: NanPolicy::Stop,
         }
     }
 }
@@ -461,6 +463,7 @@ pub fn pretrain(
         model_config: &cfg.model,
         quiet: opts.quiet,
         stop_after: None,
+        nan_policy: opts.nan_policy,
     };
     let vocab = cfg.model.vocab;
     let max_actions = cfg.finetune.max_actions;
@@ -552,6 +555,7 @@ pub fn finetune(
         model_config: &cfg.model,
         quiet: opts.quiet,
         stop_after: opts.stop_after,
+        nan_policy: opts.nan_policy,
     };
     let mut last_evals: Vec<EvalResult> = Vec::new();
     let (model, _, summary) = run_phase(
@@ -680,6 +684,7 @@ pub fn train(cfg: &RunConfig, data: &NavData, opts: &RunOptions) -> Result<RunOu
         file: out.display().to_string(),
         detail: e.to_string(),
     })?;
+    remove_stale_temps(out)?;
     atomic_write(&out.join("config.toml"), cfg.to_toml().as_bytes())?;
     let log_path = out.join("log.jsonl");
     let mut log = if opts.no_checkpoints {
@@ -706,6 +711,22 @@ pub fn train(cfg: &RunConfig, data: &NavData, opts: &RunOptions) -> Result<RunOu
     })
 }
 
+/// Clears the temp files a killed run left in its folder.
+fn remove_stale_temps(out: &Path) -> Result<(), CosmoError> {
+    let removed = vln::atomic::remove_stale_temps(out).map_err(|e| CosmoError::Load {
+        file: out.display().to_string(),
+        detail: e.to_string(),
+    })?;
+    if !removed.is_empty() {
+        super::log::note(&format!(
+            "{}: removed {} temp file(s) a killed run left behind",
+            out.display(),
+            removed.len()
+        ));
+    }
+    Ok(())
+}
+
 /// Opens the log of a resumed run, dropping records past each phase's checkpoint.
 fn resume_log(path: &Path, out: &Path) -> Result<JsonlLog, CosmoError> {
     let step_of = |name: &str| -> u64 {
@@ -730,6 +751,7 @@ pub fn pretrain_run(
         check_resume(cfg, data, true)?;
     }
     let out = &cfg.run.out_dir;
+    remove_stale_temps(out)?;
     atomic_write(&out.join("config.toml"), cfg.to_toml().as_bytes())?;
     let log_path = out.join("log.jsonl");
     let mut log = if opts.resume {

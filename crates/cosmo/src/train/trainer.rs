@@ -40,7 +40,22 @@ pub struct PhaseSpec<'a> {
     /// Stop once this many steps are done, as if killed right after the
     /// checkpoint (tests of exact resume; time-boxed runs).
     pub stop_after: Option<u64>,
+    pub nan_policy: NanPolicy,
 }
+
+/// What a step whose loss or gradient norm is NaN or infinite does. Either
+/// way its update is never applied, so no checkpoint holds its weights.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum NanPolicy {
+    /// End the run with an error; the last checkpoint stays the last good one.
+    #[default]
+    Stop,
+    /// Drop the step's update, log it as skipped and go on (stopping after
+    /// [`MAX_SKIPS_IN_A_ROW`] such steps in a row: the run has diverged).
+    Skip,
+}
+
+pub const MAX_SKIPS_IN_A_ROW: u64 = 10;
 
 /// What a step's closure reports besides its loss.
 #[derive(Default)]
@@ -103,7 +118,7 @@ where
     };
     let mut resumed_from = None;
     if let (true, Some(base)) = (resume, &spec.checkpoint) {
-        if checkpoint::paths(base).0.exists() {
+        if checkpoint::manifest_path(base).exists() {
             let (m, o, st) = load_phase(base, spec.phase, spec.model_config, spec.optim, model)?;
             (model, optim) = (m, o);
             resumed_from = Some(st.step);
@@ -121,33 +136,52 @@ where
     let mut samples = 0usize;
     let mut losses = Vec::new();
     let mut window = (0.0f64, 0u64);
+    let mut skips_in_a_row = 0u64;
     for step in start..spec.steps {
         {
             let _rng = burn_rng_lock();
             device.seed(Rng::stream(spec.seed, purpose::DROPOUT, step).next_u64());
         }
         let mut rng = Rng::stream(spec.seed, purpose::SAMPLE, step);
-        let (loss, info) = step_fn(&model, step, &mut rng)?;
+        let (mut loss, info) = step_fn(&model, step, &mut rng)?;
+        if super::failpoint::fires("loss-nan") {
+            loss = loss.mul_scalar(f32::NAN);
+        }
         let loss_v = tensor_value(&loss);
         let mut grads = GradientsParams::from_grads(loss.backward(), &model);
         let grad_norm = clip_global_norm(&model, &mut grads, spec.optim.grad_clip);
         let lr = lr_at(spec.optim, step, spec.steps);
-        model = optim.step(lr, model, grads);
         state.step = step + 1;
-        samples += info.samples;
-        losses.push((step + 1, loss_v));
-        window = (window.0 + loss_v, window.1 + 1);
-        let mut rec = json!({"phase": spec.phase, "step": step + 1, "loss": loss_v, "lr": lr, "grad_norm": grad_norm});
-        rec.as_object_mut().unwrap().extend(info.fields);
-        if spec.log_every > 0 && (step + 1) % spec.log_every == 0 {
-            log.write(&rec)?;
-        }
-        progress.update(
-            step + 1,
-            &format!("loss {:.4} lr {lr:.2e}", window.0 / window.1 as f64),
-        );
-        if window.1 >= 20 {
-            window = (0.0, 0);
+        if let Some(what) = non_finite(loss_v, grad_norm) {
+            skips_in_a_row += 1;
+            let stop = spec.nan_policy == NanPolicy::Stop || skips_in_a_row >= MAX_SKIPS_IN_A_ROW;
+            let verdict = if stop { "stopped" } else { "skipped" };
+            log.write(&json!({"phase": spec.phase, "step": step + 1, "lr": lr, verdict: what}))?;
+            if stop {
+                return Err(diverged(spec, step + 1, &what, skips_in_a_row, log));
+            }
+            progress.println(&format!(
+                "{label}: step {}: {what}; update skipped",
+                step + 1
+            ));
+        } else {
+            skips_in_a_row = 0;
+            model = optim.step(lr, model, grads);
+            samples += info.samples;
+            losses.push((step + 1, loss_v));
+            window = (window.0 + loss_v, window.1 + 1);
+            let mut rec = json!({"phase": spec.phase, "step": step + 1, "loss": loss_v, "lr": lr, "grad_norm": grad_norm});
+            rec.as_object_mut().unwrap().extend(info.fields);
+            if spec.log_every > 0 && (step + 1) % spec.log_every == 0 {
+                log.write(&rec)?;
+            }
+            progress.update(
+                step + 1,
+                &format!("loss {:.4} lr {lr:.2e}", window.0 / window.1 as f64),
+            );
+            if window.1 >= 20 {
+                window = (0.0, 0);
+            }
         }
         let last = step + 1 == spec.steps;
         if spec.eval_every > 0 && (step + 1) % spec.eval_every == 0 || last {
@@ -158,15 +192,16 @@ where
                 log.write(&rec)?;
             }
         }
+        let stop_here = spec.stop_after == Some(step + 1);
         if let Some(base) = &spec.checkpoint {
-            if spec.checkpoint_every > 0 && (step + 1) % spec.checkpoint_every == 0 || last {
+            let due = spec.checkpoint_every > 0 && (step + 1) % spec.checkpoint_every == 0;
+            if due || last || stop_here {
+                // The log's records up to this step must outlive the checkpoint.
+                log.sync()?;
                 save_state(base, &model, spec.model_config, Some(&optim), &state)?;
             }
         }
-        if spec.stop_after == Some(step + 1) {
-            if let Some(base) = &spec.checkpoint {
-                save_state(base, &model, spec.model_config, Some(&optim), &state)?;
-            }
+        if stop_here {
             break;
         }
     }
@@ -181,6 +216,64 @@ where
     Ok((model, state, summary))
 }
 
+/// What is not finite of a step's loss and gradient norm, in words.
+fn non_finite(loss: f64, grad_norm: f64) -> Option<String> {
+    if !loss.is_finite() {
+        Some(format!("the loss is {loss}"))
+    } else if !grad_norm.is_finite() {
+        Some(format!("the gradient norm is {grad_norm} (loss {loss})"))
+    } else {
+        None
+    }
+}
+
+/// The error ending a run at a non-finite step: names the checkpoint kept.
+fn diverged(
+    spec: &PhaseSpec<'_>,
+    step: u64,
+    what: &str,
+    in_a_row: u64,
+    log: &JsonlLog,
+) -> CosmoError {
+    let kept = spec
+        .checkpoint
+        .as_deref()
+        .filter(|b| checkpoint::manifest_path(b).exists())
+        .and_then(|b| {
+            let m = checkpoint::read_manifest(b).ok()?;
+            let st: TrainerState = serde_json::from_value(m.state).ok()?;
+            Some((checkpoint::manifest_path(b), st.step))
+        });
+    let why = if spec.nan_policy == NanPolicy::Skip {
+        format!("{in_a_row} steps in a row were not finite (--nan-policy skip gives up after {MAX_SKIPS_IN_A_ROW})")
+    } else {
+        "the run stopped (--nan-policy skip would drop such a step's update and go on)".to_string()
+    };
+    let (file, kept) = match kept {
+        Some((path, at)) => (
+            path.display().to_string(),
+            format!(
+                "this checkpoint (step {at}) is the last good one, and --resume continues from it"
+            ),
+        ),
+        None if !log.path().as_os_str().is_empty() => (
+            log.path().display().to_string(),
+            "no checkpoint was written yet".to_string(),
+        ),
+        None => (
+            spec.run.to_string(),
+            "no checkpoint was written yet".to_string(),
+        ),
+    };
+    CosmoError::Load {
+        file,
+        detail: format!(
+            "{} step {step}: {what}: {why}; {kept}; a lower learning rate ({}.optim.lr) or grad_clip usually cures it",
+            spec.phase, spec.phase
+        ),
+    }
+}
+
 /// Loads the checkpoint `base` of `phase` into `model` (freshly built) with
 /// a fresh optimizer, as a resumed phase does: refused when damaged, written
 /// for another model config or by another phase.
@@ -191,7 +284,7 @@ pub fn load_phase<M: ModuleSnapshot>(
     optim: &OptimSection,
     model: M,
 ) -> Result<(M, burn::optim::ModuleOptimizer, TrainerState), CosmoError> {
-    let file = checkpoint::paths(base).0.display().to_string();
+    let file = checkpoint::manifest_path(base).display().to_string();
     let loaded = checkpoint::load(base, Some(model_config), model, Some(adamw(optim)))?;
     let st: TrainerState =
         serde_json::from_value(loaded.manifest.state.clone()).map_err(|e| CosmoError::Load {

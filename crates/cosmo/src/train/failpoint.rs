@@ -1,0 +1,62 @@
+//! Fault injection for the kill and divergence tests: `COSMO_FAILPOINTS`
+//! names points in the training loop, comma-separated, each `NAME` or
+//! `NAME@K` (fire on the K-th time the point is reached in this process;
+//! default the first). Unset, every check is one relaxed atomic load.
+//!
+//! Points: `checkpoint:<base>:model|optim|manifest`, after that file of
+//! checkpoint `<base>` (e.g. `last`) is renamed into place: the process says
+//! so on stderr and stalls, for the test to SIGKILL it there; `loss-nan`,
+//! a training step whose loss is multiplied by NaN.
+
+use std::collections::HashMap;
+use std::sync::{Mutex, OnceLock};
+
+/// The armed points and how often each has been reached.
+struct Armed {
+    fire_at: HashMap<String, u64>,
+    reached: Mutex<HashMap<String, u64>>,
+}
+
+fn armed() -> Option<&'static Armed> {
+    static ARMED: OnceLock<Option<Armed>> = OnceLock::new();
+    ARMED
+        .get_or_init(|| {
+            let spec = std::env::var("COSMO_FAILPOINTS").ok()?;
+            let fire_at = spec
+                .split(',')
+                .map(str::trim)
+                .filter(|s| !s.is_empty())
+                .map(|s| match s.rsplit_once('@') {
+                    Some((name, k)) => (name.to_string(), k.parse().unwrap_or(1)),
+                    None => (s.to_string(), 1),
+                })
+                .collect();
+            Some(Armed {
+                fire_at,
+                reached: Mutex::new(HashMap::new()),
+            })
+        })
+        .as_ref()
+}
+
+/// Counts one arrival at point `name`; true when it is armed to fire now.
+pub fn fires(name: &str) -> bool {
+    let Some(a) = armed() else { return false };
+    let Some(&k) = a.fire_at.get(name) else {
+        return false;
+    };
+    let mut reached = a.reached.lock().unwrap_or_else(|p| p.into_inner());
+    let n = reached.entry(name.to_string()).or_insert(0);
+    *n += 1;
+    *n == k
+}
+
+/// At point `name`, armed: announces it on stderr and waits to be killed.
+pub fn stall(name: &str) {
+    if fires(name) {
+        eprintln!("failpoint {name} reached");
+        loop {
+            std::thread::sleep(std::time::Duration::from_secs(3600));
+        }
+    }
+}
