@@ -29,6 +29,9 @@ const DATA_HELP: &str = "Dataset folder in the DUET layout: connectivity/ (or ma
 /// Help of `--connectivity`.
 const CONNECTIVITY_HELP: &str = "Directory of <scan>_connectivity.json files [default with --data: DIR/connectivity, else DIR/matterport/connectivity]";
 
+/// Help of `--annotations`.
+const ANNOTATIONS_HELP: &str = "Annotation file holding the ground truth (R2R_<split>.json, REVERIE_<split>.json) [default with --data: DIR/R2R/R2R_<split>.json or DIR/REVERIE/REVERIE_<split>.json, or their _enc.json]";
+
 /// The benchmark a command reads or scores.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum TaskArg {
@@ -85,10 +88,7 @@ pub struct DataArgs {
     pub split: String,
     #[arg(long, value_name = "DIR", required_unless_present = "data", help = CONNECTIVITY_HELP)]
     pub connectivity: Option<PathBuf>,
-    /// Annotation file holding the ground truth (R2R_<split>.json,
-    /// REVERIE_<split>.json) [default with --data: DIR/R2R/R2R_<split>.json
-    /// or DIR/REVERIE/REVERIE_<split>.json, or their _enc.json].
-    #[arg(long, value_name = "FILE", required_unless_present = "data")]
+    #[arg(long, value_name = "FILE", required_unless_present = "data", help = ANNOTATIONS_HELP)]
     pub annotations: Option<PathBuf>,
     /// REVERIE: BBox directory or merged BBoxes.json (goal viewpoints of the
     /// objects) [default with --data: DIR/REVERIE/BBoxes.json, else

@@ -1,4 +1,9 @@
 //! The `cosmo` binary: parses arguments and calls the libraries; no logic of its own.
+//!
+//! One module per subcommand (`info`, `score`, `demo`, `train`, `eval`, ...),
+//! each an `Args` struct (clap) and a `run` function; the shared dataset
+//! options are in `args`. `cosmo --help` lists the subcommands, and
+//! `cosmo demo` runs the whole job (synthetic world, training, comparison).
 
 use clap::{Parser, Subcommand};
 

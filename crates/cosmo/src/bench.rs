@@ -111,7 +111,7 @@ pub struct NavInputs {
     pub text: TextBatch,
     pub pano: PanoBatch,
     pub map: MapBatch,
-    /// (row, node id, vector [D]).
+    /// (row, node id, vector `[D]`).
     pub history: Vec<(usize, i64, Vec<f32>)>,
 }
 
@@ -340,7 +340,7 @@ pub fn train_step_ms(cfg: &NavModelConfig, b: usize, reps: usize, device: &Devic
     )
 }
 
-/// G multiply-adds per second of one [m,k] @ [k,n] f32 matmul (median).
+/// G multiply-adds per second of one `[m,k]` @ `[k,n]` f32 matmul (median).
 pub fn gemm_gmacs(m: usize, k: usize, n: usize, reps: usize, device: &Device) -> f64 {
     let a = Tensor::<2>::from_data(TensorData::new(filler(m * k, 1), [m, k]), device);
     let b = Tensor::<2>::from_data(TensorData::new(filler(k * n, 2), [k, n]), device);

@@ -195,7 +195,7 @@ impl Branch {
             .collect()
     }
 
-    /// x [B,S,D] with prefix mask [B,S]; bias [B,S,S] added to self-attention logits.
+    /// x `[B,S,D]` with prefix mask `[B,S]`; bias `[B,S,S]` added to self-attention logits.
     pub fn forward(
         &self,
         x: Tensor<3>,

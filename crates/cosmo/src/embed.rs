@@ -53,7 +53,7 @@ impl ViewEmbeddingConfig {
 }
 
 impl ViewEmbedding {
-    /// feats [B,V,F], loc [B,V,7], nav_types [B,V] -> [B,V,D].
+    /// feats `[B,V,F]`, loc `[B,V,7]`, nav_types `[B,V]` -> `[B,V,D]`.
     pub fn forward(
         &self,
         feats: Tensor<3>,

@@ -37,7 +37,7 @@ impl ScoreHeadConfig {
 }
 
 impl ScoreHead {
-    /// x [B,S,in] -> scores [B,S].
+    /// x `[B,S,in]` -> scores `[B,S]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<2> {
         let [b, s, _] = x.dims();
         let h = ops::layer_norm(&self.norm, activation::relu(ops::linear(&self.fc1, x)));

@@ -43,7 +43,7 @@ pub struct PanoBatch {
     /// the neighbour it leads to in this step's [`MapBatch`]; -1 otherwise.
     pub cand_map_token: Vec<i64>,
     /// [batch * (V + 1) * 14] position features of the local tokens; row 0 is
-    /// the [stop] token and row 1 + t is token t. Columns 0..7: the current
+    /// the `[stop]` token and row 1 + t is token t. Columns 0..7: the current
     /// node's 7-d position feature relative to the episode's start node (same
     /// in every row); columns 7..14: for candidate views the neighbour's 7-d
     /// position feature relative to the current node, zeros in other rows.
@@ -67,12 +67,12 @@ pub enum NodeKind {
 
 /// The topological map for each episode.
 ///
-/// Tokens: [stop], then the map's nodes in any order (DUET: visited then
+/// Tokens: `[stop]`, then the map's nodes in any order (DUET: visited then
 /// ghosts), then padding. Each valid row has exactly one `Current` token.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MapBatch {
     pub batch: usize,
-    /// Padded token count G (including [stop]).
+    /// Padded token count G (including `[stop]`).
     pub tokens: usize,
     /// [batch * G] token kinds (token 0 `Stop`, padding `Pad`).
     pub kinds: Vec<NodeKind>,

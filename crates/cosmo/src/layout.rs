@@ -74,7 +74,7 @@ pub fn concat(
     (idx, valid)
 }
 
-/// x [B,L,E] gathered at idx [B,T] along dim 1 -> [B,T,E].
+/// x `[B,L,E]` gathered at idx `[B,T]` along dim 1 -> `[B,T,E]`.
 ///
 /// As a row select on [B*L, E] (whole rows copied) rather than `gather`,
 /// which reads one index per element: the layouts of a navigation step's
@@ -89,7 +89,7 @@ pub fn gather_steps(x: Tensor<3>, idx: Tensor<2, Int>) -> Tensor<3> {
     x.reshape([b * l, e]).select(0, rows).reshape([b, t, e])
 }
 
-/// Zeroes the rows of x [B,T,E] where mask [B,T] is false.
+/// Zeroes the rows of x `[B,T,E]` where mask `[B,T]` is false.
 pub fn zero_masked(x: Tensor<3>, mask: &Tensor<2, Bool>) -> Tensor<3> {
     x * mask.clone().float().unsqueeze_dim::<3>(2)
 }

@@ -115,7 +115,7 @@ pub struct EpisodeState {
 }
 
 impl EpisodeState {
-    /// Caches `vector` [D] as node `id`'s pooled vector in row `b` (as if it
+    /// Caches `vector` `[D]` as node `id`'s pooled vector in row `b` (as if it
     /// had been encoded when current); used to seed probes and tests.
     pub fn cache_node(&mut self, b: usize, id: i64, vector: Tensor<1>) {
         let d = vector.dims()[0];
@@ -133,19 +133,19 @@ impl EpisodeState {
 /// Scores of one step. All masked entries hold [`ops::MASKED`].
 #[derive(Clone, Debug)]
 pub struct StepOutput {
-    /// Fused action scores over the map tokens [B,G] (0 = stop).
+    /// Fused action scores over the map tokens `[B,G]` (0 = stop).
     pub fused: Tensor<2>,
     /// Which map tokens can be chosen: stop and unvisited (ghost) nodes.
     pub fused_mask: Tensor<2, Bool>,
-    /// w-weighted global scores [B,G] (masked as `fused`).
+    /// w-weighted global scores `[B,G]` (masked as `fused`).
     pub global: Tensor<2>,
-    /// (1 - w)-weighted local scores [B,1+V] over [stop] + pano tokens,
+    /// (1 - w)-weighted local scores `[B,1+V]` over `[stop]` + pano tokens,
     /// masked except stop and candidate views.
     pub local: Tensor<2>,
-    /// Object-grounding scores [B,V] over the pano tokens, masked except
+    /// Object-grounding scores `[B,V]` over the pano tokens, masked except
     /// objects (when the model has the OG head).
     pub objects: Option<Tensor<2>>,
-    /// Local-branch outputs [B,1+V,D] over [stop] + pano tokens (the
+    /// Local-branch outputs `[B,1+V,D]` over `[stop]` + pano tokens (the
     /// pretraining heads read the views' rows, e.g. MRC).
     pub local_tokens: Tensor<3>,
 }

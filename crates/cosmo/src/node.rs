@@ -55,7 +55,7 @@ impl NodeEncoderConfig {
 }
 
 impl NodeEncoder {
-    /// tokens [B,V,D] with prefix mask [B,V] -> (encoded tokens [B,V,D], pooled [B,D]).
+    /// tokens `[B,V,D]` with prefix mask `[B,V]` -> (encoded tokens `[B,V,D]`, pooled `[B,D]`).
     pub fn forward(&self, tokens: Tensor<3>, mask: &Tensor<2, Bool>) -> (Tensor<3>, Tensor<2>) {
         let mask_add = additive_mask(mask);
         let mut x = tokens;

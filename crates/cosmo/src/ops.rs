@@ -25,8 +25,8 @@ pub fn matmul<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> Tensor<D> {
     a.matmul(b)
 }
 
-/// Depthwise causal convolution over time: x [B,T,E], w [E,K], bias [E]:
-/// y_t = bias + sum_k w[k] * x_(t-K+1+k), zeros before the start.
+/// Depthwise causal convolution over time: x `[B,T,E]`, w `[E,K]`, bias `[E]`:
+/// y_t = bias + sum_k `w[k]` * x_(t-K+1+k), zeros before the start.
 pub fn causal_conv1d(x: Tensor<3>, w: Tensor<2>, bias: Tensor<1>) -> Tensor<3> {
     let [b, t, e] = x.dims();
     let k = w.dims()[1];
@@ -41,7 +41,7 @@ pub fn causal_conv1d(x: Tensor<3>, w: Tensor<2>, bias: Tensor<1>) -> Tensor<3> {
     y
 }
 
-/// Selective scan y [B,T,E] (see [`crate::scan`]); counts 3 MACs per (t, e, n):
+/// Selective scan y `[B,T,E]` (see [`crate::scan`]); counts 3 MACs per (t, e, n):
 /// delta*A, delta*B*u and C.h.
 pub fn selective_scan(
     u: Tensor<3>,
@@ -57,7 +57,7 @@ pub fn selective_scan(
     crate::scan::selective_scan(u, delta, a, b, c, d)
 }
 
-/// Final state h_T [B,E,N] of the scan; counts 2 MACs per (t, e, n).
+/// Final state h_T `[B,E,N]` of the scan; counts 2 MACs per (t, e, n).
 pub fn selective_scan_final_state(
     u: Tensor<3>,
     delta: Tensor<3>,
@@ -70,7 +70,7 @@ pub fn selective_scan_final_state(
     crate::scan::selective_scan_final_state(u, delta, a, b)
 }
 
-/// Mean over dim 1 of x [B,S,D] restricted to mask [B,S] (true = valid).
+/// Mean over dim 1 of x `[B,S,D]` restricted to mask `[B,S]` (true = valid).
 pub fn masked_mean(x: Tensor<3>, mask: Tensor<2, Bool>) -> Tensor<2> {
     let m = mask.float().unsqueeze_dim::<3>(2);
     let count = m.clone().sum_dim(1).clamp_min(1.0);

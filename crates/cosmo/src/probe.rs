@@ -1,6 +1,6 @@
 //! The paper's cost probe (DESIGN §5) and the model's size and MAC figures.
 //!
-//! Probe: batch 1; 40 instruction tokens including [CLS]/[SEP]; the current
+//! Probe: batch 1; 40 instruction tokens including `[CLS]`/`[SEP]`; the current
 //! node with 36 views and 3 ghost neighbours seen only from it; 6 visited
 //! nodes including the current one, the other 5 cached (not re-encoded); so
 //! 10 map tokens and 37 local tokens. MACs = one text-encoder pass (with the
@@ -38,7 +38,7 @@ fn filler(n: usize, seed: u64) -> Vec<f32> {
         .collect()
 }
 
-/// The probe's text: [CLS] 38 wordpieces [SEP] (shorter for a model whose
+/// The probe's text: `[CLS]` 38 wordpieces `[SEP]` (shorter for a model whose
 /// `max_positions` is below 40, such as the tiny preset).
 pub fn probe_text(cfg: &NavModelConfig) -> TextBatch {
     let l = PROBE_TEXT_TOKENS.min(cfg.max_positions);

@@ -77,7 +77,7 @@ impl TextEncoderConfig {
 }
 
 impl TextEncoder {
-    /// ids [B,L] (token type 0 everywhere), prefix mask [B,L] -> [B,L,D].
+    /// ids `[B,L]` (token type 0 everywhere), prefix mask `[B,L]` -> `[B,L,D]`.
     pub fn forward(&self, ids: Tensor<2, Int>, mask: &Tensor<2, Bool>) -> Tensor<3> {
         let _scope = crate::cost::scope("text");
         let [b, l] = ids.dims();

@@ -10,7 +10,7 @@ use common::Tmp;
 use cosmo::train::log::JsonlLog;
 use cosmo::train::run::{prepare, train, RunOptions};
 use cosmo::train::runconfig::RunConfig;
-use vln::geometry::{direction, wrap_2pi};
+use vln::geometry::wrap_2pi;
 
 /// Model init draws from burn's process-wide RNG: one training at a time.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -82,7 +82,7 @@ fn sap_accuracy(name: &str, shuffled: bool) -> f64 {
     let bins: Vec<u32> = items
         .iter()
         .map(|it| {
-            let (h, _) = direction(&graphs[&it.scan], it.path[0], it.path[1]);
+            let (h, _) = graphs[&it.scan].direction(it.path[0], it.path[1]);
             let rel = wrap_2pi(h - it.heading);
             ((rel / (std::f64::consts::TAU / 12.0)).round() as u32) % 12
         })

@@ -1,7 +1,35 @@
 //! Pictures of what an agent did: top-down trajectory maps and HTML reports.
 //!
-//! The renderer works on plain data (`EpisodeScene`); `episode` builds that
+//! The renderer works on plain data ([`EpisodeScene`]); [`episode`] builds that
 //! from the navigation core's graph, annotations and predictions.
+//!
+//! Where to start: [`render_svg`] (or [`save_map`] for PNG / SVG files) draws
+//! one episode; [`write_report`] writes a run's HTML report; [`Sources`]
+//! finds the files an episode is drawn from.
+//!
+//! A three-node episode drawn in memory:
+//!
+//! ```
+//! use vln_viz::{render_svg, EpisodeScene, MapNode};
+//!
+//! let node = |id: &str, x: f64, y: f64| MapNode { id: id.into(), x, y, floor_z: 0.0 };
+//! let scene = EpisodeScene {
+//!     title: "toy episode".into(),
+//!     nodes: vec![node("a", 0.0, 0.0), node("b", 3.0, 0.0), node("c", 3.0, 4.0)],
+//!     edges: vec![(0, 1), (1, 2)],
+//!     truth: vec![0, 1, 2],
+//!     predicted: vec![0, 1],
+//!     instruction: "Walk east, then turn left.".into(),
+//!     ..Default::default()
+//! };
+//! let svg = render_svg(&scene)?;
+//! assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+//! assert!(svg.contains("toy episode") && svg.contains("Walk east"));
+//! // A node index past the graph is an error, not a panic.
+//! let broken = EpisodeScene { truth: vec![0, 7], ..scene };
+//! assert!(render_svg(&broken).is_err());
+//! # Ok::<(), vln_viz::Error>(())
+//! ```
 
 pub mod buckets;
 pub mod curves;

@@ -61,7 +61,10 @@ fn main() {
                 .iter()
                 .map(|g| {
                     (0..g.len())
-                        .map(|i| compute_candidates(g, i).len())
+                        .map(|i| {
+                            let near = g.neighbours(i).iter().map(|&(j, _)| (j, g.position(j)));
+                            compute_candidates(g.position(i), near).len()
+                        })
                         .sum::<usize>()
                 })
                 .sum()

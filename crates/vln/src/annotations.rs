@@ -188,7 +188,7 @@ impl Episode {
 }
 
 /// Expands episodes into instruction items. Ids come from the file's
-/// `instr_encodings` (cut to `tok`'s max_len, keeping the final [SEP]) when
+/// `instr_encodings` (cut to `tok`'s max_len, keeping the final `[SEP]`) when
 /// present, else from `tok`. REVERIE goals come from `obj2vps` when given.
 pub fn instr_items(
     episodes: &[Episode],

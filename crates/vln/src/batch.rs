@@ -4,7 +4,7 @@
 //! Panorama tokens follow DUET's order: one token per candidate (the
 //! feature of the view it is assigned to, the angle of its exact
 //! direction), then the views no candidate uses in index order, then the
-//! objects. Map tokens are [stop], visited nodes, then ghost nodes, each in
+//! objects. Map tokens are `[stop]`, visited nodes, then ghost nodes, each in
 //! map order. Padding is zeros with `mask = false`.
 
 use crate::env::Observation;
@@ -180,7 +180,7 @@ pub fn pano_batch(rows: &[PanoTokens]) -> PanoBatch {
     out
 }
 
-/// Map tokens of a batch: [stop] + visited + ghosts, padded to the largest map.
+/// Map tokens of a batch: `[stop]` + visited + ghosts, padded to the largest map.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MapBatch {
     pub batch: usize,

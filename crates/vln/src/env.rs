@@ -8,7 +8,7 @@
 use std::sync::Arc;
 
 use crate::expert::{expert_action, Action};
-use crate::geometry::{direction, view_index_facing, Candidate};
+use crate::geometry::{view_index_facing, Candidate};
 use crate::graph::{Connectivity, ScanGraph};
 use crate::preds::{Prediction, TrajPoint};
 use crate::topo::TopoMap;
@@ -214,7 +214,7 @@ impl Episode {
         let path = self.map.path(from, to);
         for w in path.windows(2) {
             let (a, b) = (self.map.node(w[0]).viewpoint, self.map.node(w[1]).viewpoint);
-            self.heading = direction(&self.graph, a, b).0;
+            self.heading = self.graph.direction(a, b).0;
             self.elevation = 0.0;
             self.trajectory.push((b, self.heading, 0.0));
         }

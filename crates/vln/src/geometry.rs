@@ -9,8 +9,6 @@ use std::f64::consts::{PI, TAU};
 
 use serde::Serialize;
 
-use crate::graph::ScanGraph;
-
 /// Views per panorama: 12 headings x 3 elevations.
 pub const NUM_VIEWS: usize = 36;
 /// Headings per elevation row.
@@ -66,9 +64,9 @@ pub fn elevation_of(dx: f64, dy: f64, dz: f64) -> f64 {
     dz.atan2(dx.hypot(dy))
 }
 
-/// Heading and elevation of the direction from viewpoint `from` to `to`.
-pub fn direction(graph: &ScanGraph, from: usize, to: usize) -> (f64, f64) {
-    let (a, b) = (graph.position(from), graph.position(to));
+/// Heading and elevation of the direction from position `a` to `b` (for two
+/// viewpoints of a graph: [`ScanGraph::direction`](crate::graph::ScanGraph::direction)).
+pub fn direction(a: [f64; 3], b: [f64; 3]) -> (f64, f64) {
     let (dx, dy, dz) = (b[0] - a[0], b[1] - a[1], b[2] - a[2]);
     (heading_of(dx, dy), elevation_of(dx, dy, dz))
 }
@@ -129,17 +127,18 @@ pub struct Candidate {
     pub distance: f64,
 }
 
-/// Candidates of viewpoint `i`, one per graph neighbour in neighbour order:
-/// among the views whose horizontal field of view contains the neighbour,
-/// the one with the smallest angular offset, first index on ties.
-pub fn compute_candidates(graph: &ScanGraph, i: usize) -> Vec<Candidate> {
+/// Candidates of the viewpoint at position `p`, one per neighbour
+/// `(graph index, position)` in the order given: among the views whose
+/// horizontal field of view contains the neighbour, the one with the
+/// smallest angular offset, first index on ties.
+pub fn compute_candidates(
+    p: [f64; 3],
+    neighbours: impl IntoIterator<Item = (usize, [f64; 3])>,
+) -> Vec<Candidate> {
     let cos_half = HALF_HFOV.cos();
-    let p = graph.position(i);
-    graph
-        .neighbours(i)
-        .iter()
-        .map(|&(j, _)| {
-            let q = graph.position(j);
+    neighbours
+        .into_iter()
+        .map(|(j, q)| {
             let (dx, dy, dz) = (q[0] - p[0], q[1] - p[1], q[2] - p[2]);
             let hyp = dx.hypot(dy);
             let (tx, ty) = if hyp > 0.0 {

@@ -99,7 +99,10 @@ impl ScanGraph {
             candidates: Vec::new(),
         };
         graph.candidates = (0..n)
-            .map(|i| geometry::compute_candidates(&graph, i))
+            .map(|i| {
+                let near = graph.adj[i].iter().map(|&(j, _)| (j, graph.positions[j]));
+                geometry::compute_candidates(graph.positions[i], near)
+            })
             .collect();
         Ok(graph)
     }
@@ -201,6 +204,10 @@ impl ScanGraph {
             out.push(v);
         }
         Some(out)
+    }
+    /// Heading and elevation of the direction from viewpoint `from` to `to`.
+    pub fn direction(&self, from: usize, to: usize) -> (f64, f64) {
+        geometry::direction(self.positions[from], self.positions[to])
     }
     /// Panorama candidates of viewpoint `i` (DESIGN §3), one per neighbour.
     pub fn candidates(&self, i: usize) -> &[Candidate] {

@@ -119,7 +119,7 @@ impl InstrTokenizer {
         })
     }
 
-    /// Changes the id budget (including [CLS] and [SEP]); at least 2.
+    /// Changes the id budget (including `[CLS]` and `[SEP]`); at least 2.
     pub fn with_max_len(self, max_len: usize) -> Result<Self> {
         let path = self.source.clone();
         if max_len < 2 {

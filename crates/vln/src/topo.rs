@@ -10,7 +10,7 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
-use crate::geometry::{direction, relative_angle_feature};
+use crate::geometry::relative_angle_feature;
 use crate::graph::ScanGraph;
 
 /// Scale of the distance entries of the position feature (DESIGN §5).
@@ -225,7 +225,7 @@ impl TopoMap {
         (0..self.nodes.len())
             .map(|i| {
                 let vp = self.nodes[i].viewpoint;
-                let (h, e) = direction(&self.graph, cvp, vp);
+                let (h, e) = self.graph.direction(cvp, vp);
                 let a = relative_angle_feature(h, e, heading, elevation);
                 [
                     a[0],

@@ -7,7 +7,6 @@ use std::sync::Arc;
 use nav_common::fixtures;
 use vln::env::{Episode, EpisodeSpec, NavEnv, Status, MAX_ACTIONS};
 use vln::expert::Action;
-use vln::geometry::direction;
 use vln::graph::{Connectivity, ScanGraph};
 use vln::metrics::ground_truth::{GroundTruth, Task};
 use vln::metrics::score::score_predictions;
@@ -144,7 +143,7 @@ fn random_policy_maps_match_oracle() {
                 assert_eq!(traj.len() - before, want_path.len() - 1);
                 let (a, b) = (traj[traj.len() - 2].0, traj[traj.len() - 1].0);
                 assert!(g.is_edge(a, b));
-                assert!((traj.last().unwrap().1 - direction(&g, a, b).0).abs() < 1e-12);
+                assert!((traj.last().unwrap().1 - g.direction(a, b).0).abs() < 1e-12);
                 assert_eq!(ep.observe().heading, traj.last().unwrap().1);
             }
             assert!(ep.actions_taken() <= MAX_ACTIONS);
@@ -301,6 +300,6 @@ fn finished_episode_walks_back_to_a_visited_node() {
     // Each point of the walk faces along the edge just travelled.
     for (k, w) in after.windows(2).enumerate().skip(before.len() - 1) {
         let h = e.trajectory()[k + 1].1;
-        assert!((h - direction(e.graph(), w[0], w[1]).0).abs() < 1e-12);
+        assert!((h - e.graph().direction(w[0], w[1]).0).abs() < 1e-12);
     }
 }

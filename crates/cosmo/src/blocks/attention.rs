@@ -43,7 +43,7 @@ impl AttentionConfig {
     }
 }
 
-/// Additive key mask [B,1,1,Sk] from a validity mask [B,Sk]: 0 valid, MASKED padded.
+/// Additive key mask `[B,1,1,Sk]` from a validity mask `[B,Sk]`: 0 valid, MASKED padded.
 pub fn additive_mask(mask: &Tensor<2, Bool>) -> Tensor<4> {
     let [b, s] = mask.dims();
     mask.clone()
@@ -57,15 +57,15 @@ pub fn additive_mask(mask: &Tensor<2, Bool>) -> Tensor<4> {
 /// sequence (the instruction, for a whole episode) can compute once.
 #[derive(Clone, Debug)]
 pub struct KeyValues {
-    /// Keys transposed for the logits matmul [B,H,hd,Sk].
+    /// Keys transposed for the logits matmul `[B,H,hd,Sk]`.
     pub keys_t: Tensor<4>,
-    /// [B,H,Sk,hd].
+    /// `[B,H,Sk,hd]`.
     pub values: Tensor<4>,
 }
 
 impl MultiHeadAttention {
-    /// q_in [B,Sq,D] attends to kv [B,Sk,D]; mask_add [B,1,1,Sk] (see
-    /// [`additive_mask`]); bias [B,Sq,Sk] added to every head's logits.
+    /// q_in `[B,Sq,D]` attends to kv `[B,Sk,D]`; mask_add `[B,1,1,Sk]` (see
+    /// [`additive_mask`]); bias `[B,Sq,Sk]` added to every head's logits.
     pub fn forward(
         &self,
         q_in: Tensor<3>,
@@ -77,7 +77,7 @@ impl MultiHeadAttention {
         self.attend(q_in, &kv, mask_add, bias)
     }
 
-    /// The key and value projections of kv [B,Sk,D].
+    /// The key and value projections of kv `[B,Sk,D]`.
     pub fn key_values(&self, kv: Tensor<3>) -> KeyValues {
         let [b, sk, d] = kv.dims();
         let (h, hd) = (self.heads, d / self.heads);

@@ -128,7 +128,7 @@ impl SsmConfig {
 /// Conv + SiLU, x_proj, dt_proj + softplus and the scan parameters.
 #[derive(Module, Debug)]
 pub struct SsmCore {
-    /// Depthwise causal conv kernel [E, K] and bias [E].
+    /// Depthwise causal conv kernel `[E, K]` and bias `[E]`.
     pub conv_weight: Param<Tensor<2>>,
     pub conv_bias: Param<Tensor<1>>,
     pub x_proj: Linear,
@@ -154,7 +154,7 @@ impl SsmCore {
         self.a_log.val().exp().neg()
     }
 
-    /// u_in [B,T,E] before the conv; valid [B,T] marks the steps that count.
+    /// u_in `[B,T,E]` before the conv; valid `[B,T]` marks the steps that count.
     pub fn prepare(&self, u_in: Tensor<3>, valid: &Tensor<2, Bool>) -> ScanInputs {
         let (r, n) = (self.dt_rank, self.d_state);
         let u_in = layout::zero_masked(u_in, valid);
@@ -173,7 +173,7 @@ impl SsmCore {
         ScanInputs { u, delta, b, c }
     }
 
-    /// The full scan y [B,T,E] over u_in (needs `with_c`).
+    /// The full scan y `[B,T,E]` over u_in (needs `with_c`).
     pub fn scan(&self, u_in: Tensor<3>, valid: &Tensor<2, Bool>) -> Tensor<3> {
         let s = self.prepare(u_in, valid);
         let c =
@@ -194,7 +194,7 @@ pub struct Rss {
 }
 
 impl Rss {
-    /// x [B,S,D] with prefix mask [B,S] -> [B,S,D].
+    /// x `[B,S,D]` with prefix mask `[B,S]` -> `[B,S,D]`.
     pub fn forward(&self, x: Tensor<3>, mask: &Tensor<2, Bool>) -> Tensor<3> {
         let [_, s, _] = x.dims();
         let e = self.out_proj.weight.dims()[0];
@@ -212,9 +212,9 @@ impl Rss {
 /// What CS3 needs from the text, computed once per episode.
 #[derive(Clone, Debug)]
 pub struct Cs3Text {
-    /// Final scan state over [y | flip(y)], [B,E,N].
+    /// Final scan state over `[y | flip(y)]`, `[B,E,N]`.
     pub h: Tensor<3>,
-    /// The scan input at the last valid step, [B,E] (for the D skip).
+    /// The scan input at the last valid step, `[B,E]` (for the D skip).
     pub u_last: Tensor<2>,
 }
 
@@ -232,7 +232,7 @@ pub struct Cs3 {
 }
 
 impl Cs3 {
-    /// The once-per-episode text part: text [B,M,D], prefix mask [B,M].
+    /// The once-per-episode text part: text `[B,M,D]`, prefix mask `[B,M]`.
     pub fn encode_text(&self, text: Tensor<3>, text_mask: &Tensor<2, Bool>) -> Cs3Text {
         let b = text.dims()[0];
         let (idx, valid) = layout::bidirectional(text_mask);
@@ -250,7 +250,7 @@ impl Cs3 {
         Cs3Text { h, u_last }
     }
 
-    /// The per-step part: x [B,S,D] (token 0 is the class token).
+    /// The per-step part: x `[B,S,D]` (token 0 is the class token).
     pub fn forward(&self, x: Tensor<3>, text: &Cs3Text) -> Tensor<3> {
         let [b, _, _] = x.dims();
         let [_, e, n] = text.h.dims();

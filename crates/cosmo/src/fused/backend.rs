@@ -19,7 +19,7 @@ use burn_flex::FlexTensor;
 /// [`super`], which fall back to composed ops where these do not apply.
 #[backend_extension(Autodiff, Flex)]
 pub trait FusedBackend: burn::backend::Backend {
-    /// LayerNorm over the last dim; gamma, beta are [d].
+    /// LayerNorm over the last dim; gamma, beta are `[d]`.
     fn fused_layer_norm(
         x: FloatTensor<Self>,
         gamma: FloatTensor<Self>,

@@ -2,10 +2,10 @@
 //! softplus and softmax(x * scale + additive mask) over the last dim, each
 //! one pass forward and one pass backward instead of a chain of composed ops
 //! that each allocate a tensor. Beside them, the inference linear of
-//! [`linear`] (gemm without its weight copy, shared over two cores).
+//! [`mod@linear`] (gemm without its weight copy, shared over two cores).
 //!
 //! f32 tensors run the CPU kernels of [`kernels`] ([`FusedBackend`], for Flex
-//! and Autodiff<Flex> with hand-written backward passes); other dtypes (the
+//! and `Autodiff<Flex>` with hand-written backward passes); other dtypes (the
 //! f64 gradient checks) and shapes the kernels do not cover fall back to
 //! burn's composed ops, which are also the test oracle.
 //!
@@ -72,7 +72,7 @@ pub fn layer_norm<const D: usize>(ln: &LayerNorm, x: Tensor<D>) -> Tensor<D> {
 }
 
 /// `layer.forward(x)`: at inference, f32 with a bias, without gemm's weight
-/// copy (see [`linear`]); otherwise (and under autodiff) burn's own.
+/// copy (see [`mod@linear`]); otherwise (and under autodiff) burn's own.
 pub fn linear<const D: usize>(layer: &burn::nn::Linear, x: Tensor<D>) -> Tensor<D> {
     let Some(bias) = layer.bias.as_ref() else {
         return layer.forward(x);
@@ -148,7 +148,7 @@ pub fn masked_softmax_fused<const D: usize>(
     ))
 }
 
-/// The composed form of [`masked_softmax`] (fallback and test oracle).
+/// The composed form of [`masked_softmax_fused`] (fallback and test oracle).
 pub fn composed_masked_softmax<const D: usize>(
     x: Tensor<D>,
     scale: f64,

@@ -58,7 +58,7 @@ impl<'a> Seq<'a> {
 }
 
 /// Problem sizes and inputs shared by all kernels. `a` is [E, N] row-major,
-/// `d` is [E] (only used by the full scan).
+/// `d` is `[E]` (only used by the full scan).
 #[derive(Clone, Copy)]
 pub struct ScanInputs<'a> {
     pub batch: usize,

@@ -1,8 +1,8 @@
 //! Selective scan (Mamba's S6, DESIGN §5, paper eq. 3-4).
 //!
-//! Shapes: `u`, `delta` are [batch, T, E]; `a` is [E, N] and holds the actual
-//! (negative) A = -exp(A_log); `b`, `c` are [batch, T, N]; `d` is [E].
-//! Per batch item the state h is [E, N], h_0 = 0, and
+//! Shapes: `u`, `delta` are `[batch, T, E]`; `a` is `[E, N]` and holds the actual
+//! (negative) A = -exp(A_log); `b`, `c` are `[batch, T, N]`; `d` is `[E]`.
+//! Per batch item the state h is `[E, N]`, h_0 = 0, and
 //!
 //! ```text
 //! h_t = exp(delta_t * a) * h_{t-1} + delta_t * b_t * u_t     (per e, n)
@@ -15,7 +15,7 @@
 //! step's own output is C . h + 0 and should be ignored by the caller.
 //!
 //! f32 tensors run the fused CPU kernels ([`ScanBackend`], implemented for
-//! Flex and Autodiff<Flex> with a hand-written backward); other dtypes fall
+//! Flex and `Autodiff<Flex>` with a hand-written backward); other dtypes fall
 //! back to [`naive`], the tensor-op oracle. burn 0.22's `Tensor<D>` carries
 //! its backend at run time, so these functions take plain `Tensor<D>`; the
 //! backend bound lives on [`ScanBackend`] (routed by `Dispatch`).

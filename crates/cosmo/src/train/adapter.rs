@@ -1,5 +1,5 @@
 //! Environment observations -> model inputs (the contract of
-//! `crate::inputs`). Map tokens are [stop] then the topological map's nodes
+//! `crate::inputs`). Map tokens are `[stop]` then the topological map's nodes
 //! in map order, so map node m is token 1 + m and its id is m (stable for
 //! the whole episode, as the map only grows). Pano tokens are the 36
 //! views, then (REVERIE) the current viewpoint's objects, then padding.

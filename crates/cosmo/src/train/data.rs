@@ -4,7 +4,7 @@
 //! - [`NavData::from_synth`]: a synthetic world generated in-process (its
 //!   connectivity and annotations are written to the run folder so the `vln`
 //!   environment loads them as it loads real scans); word-vocabulary ids,
-//!   features in memory (any width).
+//!   features in memory (any width). Built in the `synthetic` submodule.
 //! - [`NavData::from_files`]: a dataset folder in DUET's layout
 //!   (`connectivity/`, `R2R/R2R_<split>[_enc].json`, `features/views.hdf5`;
 //!   REVERIE: `REVERIE/`, its BBoxes and `features/objects.hdf5`),
@@ -16,8 +16,6 @@ use std::ops::Deref;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use rayon::prelude::*;
-
 use vln::annotations::{annotation_file, instr_items, load_episodes, Task as AnnTask};
 use vln::env::EpisodeSpec;
 use vln::features::{
@@ -25,14 +23,14 @@ use vln::features::{
     MAX_OBJECTS, NUM_VIEWS,
 };
 use vln::graph::{Connectivity, ScanGraph};
-use vln::synth::{self, Split, SynthWorld};
 use vln::tokenizer::InstrTokenizer;
 
 use crate::error::{CosmoError, RUN_CONFIG};
 
-use super::checkpoint::atomic_write;
 use super::runconfig::{Task, DEFAULT_FEATURE_CACHE};
-use super::vocab::{Specials, Vocab, WordVocab, BERT_VOCAB};
+use super::vocab::{Specials, Vocab, BERT_VOCAB};
+
+mod synthetic;
 
 /// The splits a run may use, in the order they are looked for.
 pub const RUN_SPLITS: [&str; 3] = ["train", "val_seen", "val_unseen"];
@@ -76,7 +74,7 @@ impl Deref for ViewRef {
 /// What [`NavData::from_files`] needs beyond the folder (the `[data]` keys).
 #[derive(Clone, Debug, Default)]
 pub struct FilesOptions {
-    /// Longest instruction in tokens ([CLS] and [SEP] included).
+    /// Longest instruction in tokens (`[CLS]` and `[SEP]` included).
     pub max_len: usize,
     /// BERT `vocab.txt` or `tokenizer.json`: tokenises instructions that
     /// carry no `instr_encodings`, and fixes the vocabulary size and specials.
@@ -188,99 +186,6 @@ pub struct NavData {
 }
 
 impl NavData {
-    /// Builds the data of a synthetic world (R2R task). The connectivity,
-    /// the R2R annotations and `synth.json` are written under `dir` (the
-    /// layout of a dataset folder, so the baselines and the evaluator read
-    /// them); features stay in memory, as they may have any width.
-    pub fn from_synth(world: &SynthWorld, dir: &Path, max_len: usize) -> Result<Self, CosmoError> {
-        Self::from_synth_task(world, dir, max_len, Task::R2r)
-    }
-
-    /// [`NavData::from_synth`] for either task. REVERIE writes
-    /// `REVERIE/REVERIE_<split>.json` and a merged `REVERIE/BBoxes.json`
-    /// (what the evaluator and `cosmo baseline --task reverie` read), and
-    /// keeps every viewpoint's object rows in memory.
-    pub fn from_synth_task(
-        world: &SynthWorld,
-        dir: &Path,
-        max_len: usize,
-        task: Task,
-    ) -> Result<Self, CosmoError> {
-        if task == Task::Reverie {
-            return super::reverie::from_synth(world, dir, max_len);
-        }
-        let (conn, graphs) = write_synth_world(world, dir)?;
-        let vocab = WordVocab::build(
-            world
-                .r2r_split(Split::Train)
-                .flat_map(|it| it.instructions.iter().map(String::as_str)),
-        );
-        let mut split_files = BTreeMap::new();
-        for sp in synth::SPLITS {
-            let file = dir.join("R2R").join(format!("R2R_{}.json", sp.name()));
-            write_encoded_annotations(synth::write::r2r_json(world, sp), &vocab, max_len, &file)?;
-            split_files.insert(sp.name().to_string(), file);
-        }
-        let mut splits = BTreeMap::new();
-        for split in [Split::Train, Split::ValSeen, Split::ValUnseen] {
-            let mut items = Vec::new();
-            for it in world.r2r_split(split) {
-                let scan = world.houses[it.house].scan.clone();
-                for (j, instr) in it.instructions.iter().enumerate() {
-                    items.push(NavItem {
-                        instr_id: format!("{}_{j}", it.path_id),
-                        scan: scan.clone(),
-                        path: it.path.clone(),
-                        heading: it.heading,
-                        tokens: vocab.encode(instr, max_len),
-                        goals: vec![*it.path.last().expect("paths are non-empty")],
-                        target: None,
-                    });
-                }
-            }
-            splits.insert(split.name().to_string(), items);
-        }
-        split_files.retain(|k, _| splits.contains_key(k));
-        NavData {
-            conn,
-            graphs,
-            splits,
-            split_files,
-            vocab: Vocab::Words(vocab),
-            specials: Specials::WORDS,
-            feat_dim: world.config.feature_dim,
-            task: Task::R2r,
-            features: synth_view_features(world),
-            objects: None,
-        }
-        .with_train()
-    }
-
-    /// Assembles synthetic data whose files `reverie::from_synth` wrote.
-    pub(super) fn synth_parts(
-        conn: Connectivity,
-        graphs: HashMap<String, Arc<ScanGraph>>,
-        splits: BTreeMap<String, Vec<NavItem>>,
-        split_files: BTreeMap<String, PathBuf>,
-        vocab: WordVocab,
-        world: &SynthWorld,
-        objects: HashMap<String, Vec<Arc<VpObjects>>>,
-    ) -> Result<Self, CosmoError> {
-        NavData {
-            conn,
-            graphs,
-            splits,
-            split_files,
-            vocab: Vocab::Words(vocab),
-            specials: Specials::WORDS,
-            feat_dim: world.config.feature_dim,
-            task: Task::Reverie,
-            features: synth_view_features(world),
-            objects: Some(Objects::Memory(objects)),
-        }
-        .with_train()
-    }
-
     /// Reads a dataset folder in DUET's layout (R2R task): the graphs of
     /// `connectivity/`, the splits train (required), val_seen and val_unseen
     /// (when present) of `R2R/`, and the view features of
@@ -760,96 +665,6 @@ impl NavData {
             path: item.path.iter().map(|&v| g.id(v).to_string()).collect(),
             goals: item.goals.iter().map(|&v| g.id(v).to_string()).collect(),
         }
-    }
-}
-
-/// Writes a synthetic world's connectivity files and `synth.json` under
-/// `dir` and loads the graphs back from those files, as real scans load.
-pub(crate) fn write_synth_world(
-    world: &SynthWorld,
-    dir: &Path,
-) -> Result<(Connectivity, HashMap<String, Arc<ScanGraph>>), CosmoError> {
-    let conn_dir = dir.join("connectivity");
-    for (h, house) in world.houses.iter().enumerate() {
-        let text = synth::write::connectivity_json(world, h).to_string();
-        atomic_write(
-            &conn_dir.join(format!("{}_connectivity.json", house.scan)),
-            text.as_bytes(),
-        )?;
-    }
-    atomic_write(
-        &dir.join("synth.json"),
-        synth::write::config_json(&world.config)
-            .to_string()
-            .as_bytes(),
-    )?;
-    let conn = Connectivity::new(&conn_dir).map_err(vln_err)?;
-    let mut graphs = HashMap::new();
-    for house in &world.houses {
-        graphs.insert(house.scan.clone(), conn.scan(&house.scan).map_err(vln_err)?);
-    }
-    Ok((conn, graphs))
-}
-
-/// Writes an annotation array with every instruction's word-vocabulary ids
-/// added as `instr_encodings` (DUET's preprocessed layout).
-pub(crate) fn write_encoded_annotations(
-    mut items: serde_json::Value,
-    vocab: &WordVocab,
-    max_len: usize,
-    path: &Path,
-) -> Result<(), CosmoError> {
-    for item in items.as_array_mut().into_iter().flatten() {
-        let enc: Vec<Vec<u32>> = item["instructions"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .map(|t| vocab.encode(t.as_str().unwrap_or(""), max_len))
-            .collect();
-        item["instr_encodings"] = serde_json::json!(enc);
-    }
-    atomic_write(path, items.to_string().as_bytes())
-}
-
-/// Every viewpoint's 36 x feature_dim view rows of a synthetic world, and
-/// its 36 x logit_dim class logits apart.
-fn synth_view_features(world: &SynthWorld) -> Features {
-    let f = world.config.feature_dim;
-    let rows = world.config.feature_dim + world.config.logit_dim;
-    type PerVp = Vec<Arc<[f32]>>;
-    let per_scan: Vec<(String, PerVp, PerVp)> = world
-        .houses
-        .par_iter()
-        .enumerate()
-        .map(|(h, house)| {
-            let (feats, logits) = (0..house.n())
-                .map(|vp| {
-                    let all = world.view_features(h, vp);
-                    let cut = |cols: std::ops::Range<usize>| -> Arc<[f32]> {
-                        all.chunks(rows)
-                            .flat_map(|r| r[cols.clone()].iter().copied())
-                            .collect::<Vec<f32>>()
-                            .into()
-                    };
-                    (cut(0..f), cut(f..rows))
-                })
-                .unzip();
-            (house.scan.clone(), feats, logits)
-        })
-        .collect();
-    let logit_dim = world.config.logit_dim;
-    let mut feats = HashMap::new();
-    let mut logits = HashMap::new();
-    for (scan, f, l) in per_scan {
-        if logit_dim > 0 {
-            logits.insert(scan.clone(), l);
-        }
-        feats.insert(scan, f);
-    }
-    Features::Memory {
-        feats,
-        logits,
-        logit_dim,
     }
 }
 

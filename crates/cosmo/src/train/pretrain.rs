@@ -99,7 +99,7 @@ pub fn check_tasks(cfg: &PretrainSection, file: &str, logit_dim: usize) -> Resul
 }
 
 /// BERT masking: 15% of the word tokens (at least one), of which 80% become
-/// [MASK], 10% a random word (ids `sp.first_word..vocab`), 10% stay;
+/// `[MASK]`, 10% a random word (ids `sp.first_word..vocab`), 10% stay;
 /// returns (inputs, labels or -1).
 pub fn mask_tokens(
     tokens: &[u32],

@@ -96,7 +96,7 @@ pub struct DataSection {
     pub source: String,
     /// The dataset folder (DUET layout) when `source = "files"`.
     pub dir: Option<PathBuf>,
-    /// Longest instruction in tokens, [CLS] and [SEP] included.
+    /// Longest instruction in tokens, `[CLS]` and `[SEP]` included.
     pub max_instr_len: usize,
     /// Files: BERT `vocab.txt` or `tokenizer.json`, to tokenise annotations
     /// without DUET's `instr_encodings` (and to size the embedding table).

@@ -41,7 +41,7 @@ impl Specials {
         first_word: SPECIAL.len() as u32,
     };
     /// bert-base-uncased's: [PAD] 0, [CLS] 101, [SEP] 102, [MASK] 103; ids
-    /// below 999 are [unused*] and specials.
+    /// below 999 are `[unused*]` and specials.
     pub const BERT: Specials = Specials {
         pad: 0,
         cls: 101,

@@ -19,7 +19,7 @@ pub struct SimScan {
     pub scan: String,
     pub ids: Vec<String>,
     pub included: Vec<bool>,
-    /// (pose[3], pose[7], pose[11]) read as float32, as upstream's glm::vec3.
+    /// (`pose[3]`, `pose[7]`, `pose[11]`) read as float32, as upstream's glm::vec3.
     pub pos: Vec<[f32; 3]>,
     /// `j != i` with `unobstructed[i][j]` and `included[j]`, ascending.
     pub adjacent: Vec<Vec<u32>>,
