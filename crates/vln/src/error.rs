@@ -47,10 +47,14 @@ fn at(key: &str) -> String {
 /// path where reading stopped (a wrong type, a missing field, a cut-off file).
 pub fn parse_json<T: serde::de::DeserializeOwned>(path: &std::path::Path, text: &str) -> Result<T> {
     let mut de = serde_json::Deserializer::from_str(text);
-    let value = serde_path_to_error::deserialize(&mut de).map_err(|e| Error::Json {
-        path: path.to_path_buf(),
-        key: e.path().to_string(),
-        source: e.into_inner(),
+    let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        // A map key not read yet (the text ends inside an object) shows as `?`.
+        let key = e.path().to_string();
+        Error::Json {
+            path: path.to_path_buf(),
+            key: key.trim_end_matches(".?").trim_end_matches('?').to_string(),
+            source: e.into_inner(),
+        }
     })?;
     de.end().map_err(|e| Error::json(path, e))?;
     Ok(value)
@@ -127,6 +131,10 @@ mod json_tests {
             matches!(&e, Error::Json { key, .. } if key == "[0].a"),
             "{e:?}"
         );
+        // Cut off inside the second item's object: the item is named.
+        let e = err(r#"[{"a": 1, "path": []}, {"#);
+        assert!(matches!(&e, Error::Json { key, .. } if key == "[1]"), "{e:?}");
+        assert!(e.to_string().starts_with("x.json: invalid JSON at `[1]`: EOF"), "{e}");
         // Top-level problems carry no key.
         for text in ["", "{}", "[] x"] {
             let e = err(text);
