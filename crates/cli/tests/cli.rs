@@ -772,23 +772,7 @@ fn data_folder_and_json_on_every_reading_command() {
     let w = t.join("world");
     let d = arg(&w);
     // synth --json --stats: one line, the counts and the statistics.
-    let o = ok(&[
-        "synth",
-        "--out",
-        &d,
-        "--houses",
-        "3",
-        "--train-paths",
-        "2",
-        "--unseen-paths",
-        "2",
-        "--logit-dim",
-        "0",
-        "--seed",
-        "3",
-        "--stats",
-        "--json",
-    ]);
+    let o = synth_with(&w, 3, &["--stats", "--json"]);
     assert_eq!(o.stdout.lines().count(), 1, "{}", o.stdout);
     let j = o.json_line();
     assert_eq!(j["scans"].as_u64(), Some(3), "{j}");

@@ -17,7 +17,6 @@
 #[path = "../../vln/tests/fuzz_common/mod.rs"]
 mod fuzz_common;
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::LazyLock;
 
@@ -36,32 +35,6 @@ use serde_json::Value;
 
 fn configs() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs")
-}
-
-/// Runs `test` on `default` cases (or `PROPTEST_CASES`), counting the
-/// outcome labels; prints counts and time (`--nocapture`).
-fn fuzz<S>(name: &str, default: u32, strategy: S, test: impl Fn(&S::Value) -> &'static str)
-where
-    S: Strategy,
-    S::Value: std::fmt::Debug,
-{
-    let counts = std::cell::RefCell::new(BTreeMap::<&'static str, u64>::new());
-    let start = std::time::Instant::now();
-    let mut runner = TestRunner::new(config(default, file!()));
-    let result = runner.run(&strategy, |v| {
-        let label = test(&v);
-        *counts.borrow_mut().entry(label).or_default() += 1;
-        Ok(())
-    });
-    let counts = counts.into_inner();
-    eprintln!(
-        "fuzz {name}: {} cases in {:.1?}: {counts:?}",
-        counts.values().sum::<u64>(),
-        start.elapsed()
-    );
-    if let Err(e) = result {
-        panic!("fuzz {name}: {e}");
-    }
 }
 
 /// A folder of its own per target under target/tmp, removed on drop.
@@ -321,6 +294,7 @@ fn check_run(text: &str) -> &'static str {
 fn fuzz_run_presets_edited() {
     let seeds = toml_seeds("run_");
     fuzz(
+        file!(),
         "run presets (edited)",
         1000,
         edited(seeds.len()),
@@ -334,7 +308,9 @@ fn fuzz_run_presets_edited() {
 #[test]
 fn fuzz_run_presets_text() {
     let strategy = prop_oneof![any_text(), syntaxish()];
-    fuzz("run presets (text)", 500, strategy, |t| check_run(t));
+    fuzz(file!(), "run presets (text)", 500, strategy, |t| {
+        check_run(t)
+    });
 }
 
 // ---------------------------------------------------------------- model configs
@@ -361,6 +337,7 @@ fn check_model(text: &str) -> &'static str {
 fn fuzz_model_configs_edited() {
     let seeds = toml_seeds("model_");
     fuzz(
+        file!(),
         "model configs (edited)",
         1000,
         edited(seeds.len()),
@@ -374,7 +351,9 @@ fn fuzz_model_configs_edited() {
 #[test]
 fn fuzz_model_configs_text() {
     let strategy = prop_oneof![any_text(), syntaxish()];
-    fuzz("model configs (text)", 500, strategy, |t| check_model(t));
+    fuzz(file!(), "model configs (text)", 500, strategy, |t| {
+        check_model(t)
+    });
 }
 
 // ---------------------------------------------------------------- manifests
@@ -448,6 +427,7 @@ fn check_manifest(name: &str, text: &[u8]) -> &'static str {
 fn fuzz_manifests_edited() {
     let seeds = [("ck.json".to_string(), SAVED.manifest.clone())];
     fuzz(
+        file!(),
         "manifests (edited)",
         500,
         edited(seeds.len()),
@@ -465,7 +445,7 @@ fn fuzz_manifests_bytes() {
         prop::collection::vec(any::<u8>(), 0..300),
         syntaxish().prop_map(String::into_bytes),
     ];
-    fuzz("manifests (bytes)", 300, strategy, |b| {
+    fuzz(file!(), "manifests (bytes)", 300, strategy, |b| {
         check_manifest("bytes", b)
     });
 }

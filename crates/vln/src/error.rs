@@ -133,8 +133,15 @@ mod json_tests {
         );
         // Cut off inside the second item's object: the item is named.
         let e = err(r#"[{"a": 1, "path": []}, {"#);
-        assert!(matches!(&e, Error::Json { key, .. } if key == "[1]"), "{e:?}");
-        assert!(e.to_string().starts_with("x.json: invalid JSON at `[1]`: EOF"), "{e}");
+        assert!(
+            matches!(&e, Error::Json { key, .. } if key == "[1]"),
+            "{e:?}"
+        );
+        assert!(
+            e.to_string()
+                .starts_with("x.json: invalid JSON at `[1]`: EOF"),
+            "{e}"
+        );
         // Top-level problems carry no key.
         for text in ["", "{}", "[] x"] {
             let e = err(text);

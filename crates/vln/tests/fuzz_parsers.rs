@@ -18,7 +18,7 @@
 
 mod fuzz_common;
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::sync::LazyLock;
 
@@ -112,33 +112,6 @@ impl Scratch {
 impl Drop for Scratch {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-/// Runs `test` on `default` cases (or `PROPTEST_CASES`) of `strategy`,
-/// counting the outcome labels it returns; prints the counts and the time
-/// (shown with `--nocapture`) and fails with the shrunk input on a panic.
-fn fuzz<S>(name: &str, default: u32, strategy: S, test: impl Fn(&S::Value) -> &'static str)
-where
-    S: Strategy,
-    S::Value: std::fmt::Debug,
-{
-    let counts = std::cell::RefCell::new(BTreeMap::<&'static str, u64>::new());
-    let start = std::time::Instant::now();
-    let mut runner = TestRunner::new(config(default, file!()));
-    let result = runner.run(&strategy, |v| {
-        let label = test(&v);
-        *counts.borrow_mut().entry(label).or_default() += 1;
-        Ok(())
-    });
-    let counts = counts.into_inner();
-    eprintln!(
-        "fuzz {name}: {} cases in {:.1?}: {counts:?}",
-        counts.values().sum::<u64>(),
-        start.elapsed()
-    );
-    if let Err(e) = result {
-        panic!("fuzz {name}: {e}");
     }
 }
 
@@ -281,16 +254,20 @@ const REAL_CONNECTIVITY: [&str; 2] = [
 fn fuzz_connectivity_edited() {
     let seeds = json_seeds("connectivity", &REAL_CONNECTIVITY[..1]);
     let file = Path::new("fuzz/scanA_connectivity.json");
-    fuzz("connectivity (edited)", 1000, edited(seeds.len(), 2), |c| {
-        check_connectivity(file, &edited_json(&seeds, c))
-    });
+    fuzz(
+        file!(),
+        "connectivity (edited)",
+        1000,
+        edited(seeds.len(), 2),
+        |c| check_connectivity(file, &edited_json(&seeds, c)),
+    );
 }
 
 #[test]
 fn fuzz_connectivity_text() {
     let file = Path::new("fuzz/scanA_connectivity.json");
     let strategy = prop_oneof![any_text(), syntaxish()];
-    fuzz("connectivity (text)", 500, strategy, |t| {
+    fuzz(file!(), "connectivity (text)", 500, strategy, |t| {
         check_connectivity(file, t)
     });
 }
@@ -439,14 +416,20 @@ const REAL_ANNOTATIONS: [&str; 3] = [
 #[test]
 fn fuzz_annotations_edited() {
     let seeds = json_seeds("annotations", &REAL_ANNOTATIONS);
-    fuzz("annotations (edited)", 1000, edited(seeds.len(), 1), |c| {
-        let task = task_of(&seeds[c.0].0);
-        check_annotations(
-            task,
-            Path::new("fuzz/annotations.json"),
-            &edited_json(&seeds, c),
-        )
-    });
+    fuzz(
+        file!(),
+        "annotations (edited)",
+        1000,
+        edited(seeds.len(), 1),
+        |c| {
+            let task = task_of(&seeds[c.0].0);
+            check_annotations(
+                task,
+                Path::new("fuzz/annotations.json"),
+                &edited_json(&seeds, c),
+            )
+        },
+    );
 }
 
 #[test]
@@ -460,23 +443,29 @@ fn fuzz_annotations_bytes() {
             syntaxish().prop_map(String::into_bytes)
         ],
     );
-    fuzz("annotations (bytes)", 500, strategy, |(reverie, bytes)| {
-        let task = if *reverie { Task::Reverie } else { Task::R2r };
-        std::fs::write(&file, bytes).unwrap();
-        let eps = vln::annotations::load_episodes(task, &file);
-        let gt = GroundTruth::load(task, &file);
-        outcome(&gt, &file);
-        match std::str::from_utf8(bytes) {
-            Ok(text) => check_annotations(task, &file, text),
-            Err(_) => {
-                assert!(
-                    matches!(eps, Err(Error::Io { .. })),
-                    "non-UTF-8 file read as {eps:?}"
-                );
-                outcome(&eps, &file)
+    fuzz(
+        file!(),
+        "annotations (bytes)",
+        500,
+        strategy,
+        |(reverie, bytes)| {
+            let task = if *reverie { Task::Reverie } else { Task::R2r };
+            std::fs::write(&file, bytes).unwrap();
+            let eps = vln::annotations::load_episodes(task, &file);
+            let gt = GroundTruth::load(task, &file);
+            outcome(&gt, &file);
+            match std::str::from_utf8(bytes) {
+                Ok(text) => check_annotations(task, &file, text),
+                Err(_) => {
+                    assert!(
+                        matches!(eps, Err(Error::Io { .. })),
+                        "non-UTF-8 file read as {eps:?}"
+                    );
+                    outcome(&eps, &file)
+                }
             }
-        }
-    });
+        },
+    );
 }
 
 // ------------------------------------------------------------ predictions
@@ -508,9 +497,13 @@ fn check_predictions(file: &Path, text: &str) -> &'static str {
 fn fuzz_predictions_edited() {
     let seeds = json_seeds("predictions", &[]);
     let file = Path::new("fuzz/preds.json");
-    fuzz("predictions (edited)", 1000, edited(seeds.len(), 1), |c| {
-        check_predictions(file, &edited_json(&seeds, c))
-    });
+    fuzz(
+        file!(),
+        "predictions (edited)",
+        1000,
+        edited(seeds.len(), 1),
+        |c| check_predictions(file, &edited_json(&seeds, c)),
+    );
 }
 
 #[test]
@@ -522,7 +515,7 @@ fn fuzz_predictions_bytes() {
         syntaxish().prop_map(String::into_bytes),
         any_text().prop_map(String::into_bytes),
     ];
-    fuzz("predictions (bytes)", 500, strategy, |bytes| {
+    fuzz(file!(), "predictions (bytes)", 500, strategy, |bytes| {
         std::fs::write(&file, bytes).unwrap();
         let r = read_predictions(&file);
         match std::str::from_utf8(bytes) {
@@ -576,9 +569,13 @@ fn check_bboxes(dir: &Scratch, text: &[u8]) -> &'static str {
 fn fuzz_bboxes_edited() {
     let seeds = json_seeds("bboxes", &[]);
     let dir = Scratch::new("bboxes-edited");
-    fuzz("bboxes (edited)", 500, edited(seeds.len(), 1), |c| {
-        check_bboxes(&dir, edited_json(&seeds, c).as_bytes())
-    });
+    fuzz(
+        file!(),
+        "bboxes (edited)",
+        500,
+        edited(seeds.len(), 1),
+        |c| check_bboxes(&dir, edited_json(&seeds, c).as_bytes()),
+    );
 }
 
 #[test]
@@ -588,7 +585,9 @@ fn fuzz_bboxes_bytes() {
         prop::collection::vec(any::<u8>(), 0..300),
         syntaxish().prop_map(String::into_bytes),
     ];
-    fuzz("bboxes (bytes)", 300, strategy, |b| check_bboxes(&dir, b));
+    fuzz(file!(), "bboxes (bytes)", 300, strategy, |b| {
+        check_bboxes(&dir, b)
+    });
 }
 
 // ------------------------------------------------------------ HDF5 features
@@ -715,7 +714,7 @@ fn fuzz_hdf5_mutated() {
     let dir = Scratch::new("h5");
     let file = dir.file("features.h5");
     let strategy = (0..seeds.len(), prop::collection::vec(byte_edit(), 1..4));
-    fuzz("hdf5 (mutated)", 600, strategy, |(i, edits)| {
+    fuzz(file!(), "hdf5 (mutated)", 600, strategy, |(i, edits)| {
         let mut bytes = seeds[*i].1.clone();
         apply_bytes(&mut bytes, edits);
         std::fs::write(&file, &bytes).unwrap();
@@ -729,7 +728,7 @@ fn fuzz_hdf5_bytes() {
     let file = dir.file("features.h5");
     // With the signature most inputs get past the first check into the reader.
     let strategy = (any::<bool>(), prop::collection::vec(any::<u8>(), 0..2048));
-    fuzz("hdf5 (bytes)", 300, strategy, |(signed, tail)| {
+    fuzz(file!(), "hdf5 (bytes)", 300, strategy, |(signed, tail)| {
         let mut bytes = if *signed {
             b"\x89HDF\r\n\x1a\n".to_vec()
         } else {

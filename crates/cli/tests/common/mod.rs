@@ -133,12 +133,18 @@ pub fn fixtures() -> PathBuf {
 
 /// A synthetic dataset folder of `houses` small houses.
 pub fn synth(out: &Path, houses: usize) -> Out {
-    ok(&[
+    synth_with(out, houses, &[])
+}
+
+/// [`synth`] with more flags (`--stats`, `--json`, ...).
+pub fn synth_with(out: &Path, houses: usize, extra: &[&str]) -> Out {
+    let (out, houses) = (arg(out), houses.to_string());
+    let mut args = vec![
         "synth",
         "--out",
-        &arg(out),
+        out.as_str(),
         "--houses",
-        &houses.to_string(),
+        houses.as_str(),
         "--train-paths",
         "2",
         "--unseen-paths",
@@ -147,7 +153,9 @@ pub fn synth(out: &Path, houses: usize) -> Out {
         "0",
         "--seed",
         "3",
-    ])
+    ];
+    args.extend(extra);
+    ok(&args)
 }
 
 /// A run preset of a tiny model on a tiny synthetic world, run folder `out`.

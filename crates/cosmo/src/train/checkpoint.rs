@@ -358,19 +358,14 @@ pub fn load_nav(
     expect: Option<&NavModelConfig>,
     device: &Device,
 ) -> Result<NavModel, CosmoError> {
-    let m = read_manifest(base)?;
-    if let Some(want) = expect {
-        same_config(base, want, &m.model_config)?;
-    }
-    // A damaged weights file is refused before the model is allocated.
-    read_checked(&folder(&manifest_path(base)), &m.model, "model weights")?;
-    let model = m.model_config.init(device);
-    if m.state.get("phase").and_then(serde_json::Value::as_str) == Some("pretrain") {
-        // Pretraining checkpoints hold the navigation model under `nav.`
-        // beside the pretraining heads (see `PretrainModel`).
-        return Ok(load_inner(base, expect, model, None, true)?.model);
-    }
-    Ok(load(base, expect, model, None)?.model)
+    // The weights are read and checked before the model is allocated.
+    let checked = read_verified(base, expect)?;
+    let model = checked.manifest.model_config.init(device);
+    let phase = checked.manifest.state.get("phase");
+    // Pretraining checkpoints hold the navigation model under `nav.`
+    // beside the pretraining heads (see `PretrainModel`).
+    let nav_of_pretrain = phase.and_then(serde_json::Value::as_str) == Some("pretrain");
+    Ok(fill(checked, model, None, nav_of_pretrain)?.model)
 }
 
 /// Loads a checkpoint into `model` (freshly initialised with the same
@@ -383,26 +378,50 @@ pub fn load<M: ModuleSnapshot>(
     model: M,
     fresh_optim: Option<ModuleOptimizer>,
 ) -> Result<Loaded<M>, CosmoError> {
-    load_inner(base, expect, model, fresh_optim, false)
+    fill(read_verified(base, expect)?, model, fresh_optim, false)
 }
 
-/// `nav_of_pretrain`: `model` is the navigation model inside a pretraining
-/// checkpoint; its parameter ids are not restored (no optimizer goes with it).
-fn load_inner<M: ModuleSnapshot>(
-    base: &Path,
-    expect: Option<&NavModelConfig>,
+/// A checkpoint's manifest and its weights, read and checked against it.
+struct Verified {
+    manifest: Manifest,
+    manifest_path: PathBuf,
+    model_bytes: Vec<u8>,
+}
+
+/// Reads checkpoint `base`'s manifest, refuses it when written for another
+/// model config than `expect`, and reads its weights, checking their size
+/// and hash.
+fn read_verified(base: &Path, expect: Option<&NavModelConfig>) -> Result<Verified, CosmoError> {
+    let manifest = read_manifest(base)?;
+    if let Some(want) = expect {
+        same_config(base, want, &manifest.model_config)?;
+    }
+    let manifest_path = manifest_path(base);
+    let model_bytes = read_checked(&folder(&manifest_path), &manifest.model, "model weights")?;
+    Ok(Verified {
+        manifest,
+        manifest_path,
+        model_bytes,
+    })
+}
+
+/// Fills `model` with a verified checkpoint's weights (and `fresh_optim`
+/// with its optimizer state). `nav_of_pretrain`: `model` is the navigation
+/// model inside a pretraining checkpoint; its parameter ids are not
+/// restored (no optimizer goes with it).
+fn fill<M: ModuleSnapshot>(
+    checked: Verified,
     mut model: M,
     fresh_optim: Option<ModuleOptimizer>,
     nav_of_pretrain: bool,
 ) -> Result<Loaded<M>, CosmoError> {
-    let manifest = read_manifest(base)?;
-    let manifest_path = manifest_path(base);
+    let Verified {
+        manifest,
+        manifest_path,
+        model_bytes: mb,
+    } = checked;
     let dir = folder(&manifest_path);
     let file = manifest_path.display().to_string();
-    if let Some(want) = expect {
-        same_config(base, want, &manifest.model_config)?;
-    }
-    let mb = read_checked(&dir, &manifest.model, "model weights")?;
     let mut store = SafetensorsStore::from_bytes(Some(mb));
     if nav_of_pretrain {
         store = store.with_key_remapping(r"^nav\.", "");

@@ -29,6 +29,39 @@ pub fn config(default: u32, source: &'static str) -> Config {
     }
 }
 
+/// Runs `test` on `default` cases (or `PROPTEST_CASES`) of `strategy`,
+/// counting the outcome labels it returns; prints the counts and the time
+/// (shown with `--nocapture`) and fails with the shrunk input on a panic.
+/// `source` is the calling test file's `file!()` (see [`config`]).
+pub fn fuzz<S>(
+    source: &'static str,
+    name: &str,
+    default: u32,
+    strategy: S,
+    test: impl Fn(&S::Value) -> &'static str,
+) where
+    S: Strategy,
+    S::Value: std::fmt::Debug,
+{
+    let counts = std::cell::RefCell::new(std::collections::BTreeMap::<&'static str, u64>::new());
+    let start = std::time::Instant::now();
+    let mut runner = proptest::test_runner::TestRunner::new(config(default, source));
+    let result = runner.run(&strategy, |v| {
+        let label = test(&v);
+        *counts.borrow_mut().entry(label).or_default() += 1;
+        Ok(())
+    });
+    let counts = counts.into_inner();
+    eprintln!(
+        "fuzz {name}: {} cases in {:.1?}: {counts:?}",
+        counts.values().sum::<u64>(),
+        start.elapsed()
+    );
+    if let Err(e) = result {
+        panic!("fuzz {name}: {e}");
+    }
+}
+
 /// What a structure-aware edit does at the node it reaches.
 #[derive(Debug, Clone, Copy)]
 pub enum EditKind {
