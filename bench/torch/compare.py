@@ -12,6 +12,9 @@ network (cosmo_torch.py), in one run on one machine:
 
 Run from the repository root after `cargo build --release -p cosmo-cli`:
     python3 bench/torch/compare.py [--threads 2] [--reps 20] [--train-reps 3]
+
+On a GPU: `--device cuda` runs PyTorch there, and `--cosmo-device vulkan`
+runs cosmo there (a binary built with `--features gpu`, see docs/gpu.md).
 """
 
 import argparse
@@ -31,13 +34,22 @@ from cosmo_torch import load  # noqa: E402
 TOL = 1e-4
 
 
+def sync():
+    # CUDA kernels run asynchronously: a time ends when the device is done.
+    if torch.cuda.is_available() and torch.tensor(0).is_cuda:
+        torch.cuda.synchronize()
+
+
 def median_ms(reps, setup, f):
     f(setup())
+    sync()
     ts = []
     for _ in range(max(reps, 1)):
         s = setup()
+        sync()
         t0 = time.perf_counter()
         f(s)
+        sync()
         ts.append((time.perf_counter() - t0) * 1e3)
     return statistics.median(ts)
 
@@ -112,12 +124,17 @@ def main():
     ap.add_argument("--reps", type=int, default=20)
     ap.add_argument("--train-reps", type=int, default=3)
     ap.add_argument("--dir", default=None, help="export folder (default: a temporary one)")
+    ap.add_argument("--device", default="cpu", help="PyTorch's device (cpu, cuda, cuda:1, ...)")
+    ap.add_argument("--cosmo-device", default="cpu", help="cosmo's --device (cpu, vulkan, ...)")
     a = ap.parse_args()
+    # Every tensor cosmo_torch.py makes (inputs, masks, weights) goes there.
+    torch.set_default_device(a.device)
     out = a.dir or tempfile.mkdtemp(prefix="cosmo_bench_")
     env = dict(os.environ, RAYON_NUM_THREADS=str(a.threads))
     print(f"rust: {a.cosmo} bench --out {out} (RAYON_NUM_THREADS={a.threads})", flush=True)
     proc = subprocess.run(
-        [a.cosmo, "bench", "--json", "--out", out, "--reps", str(a.reps), "--train-reps", str(a.train_reps)],
+        [a.cosmo, "bench", "--json", "--out", out, "--reps", str(a.reps), "--train-reps", str(a.train_reps),
+         "--device", a.cosmo_device],
         env=env, capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(f"cosmo bench failed:\n{proc.stderr}")
@@ -130,21 +147,22 @@ def main():
         ref = json.load(f)
     cfg = inputs["config"]
     weights = os.path.join(out, "weights.safetensors")
-    model = load(weights, cfg)
-    train_model = load(weights, cfg, requires_grad=True)
+    model = load(weights, cfg, device=a.device)
+    train_model = load(weights, cfg, requires_grad=True, device=a.device)
     print("same function (Rust export vs PyTorch):")
     check(model, train_model, inputs, ref)
     tt = torch_times(model, train_model, inputs, a.reps, a.train_reps)
 
     print(f"\nmedians in ms; cosmo {rust['backend']} {rust['threads']} threads, "
-          f"PyTorch {torch.__version__} eager {torch.get_num_threads()} threads")
+          f"PyTorch {torch.__version__} eager on {a.device}, {torch.get_num_threads()} threads")
     print(f"{'':<34}{'cosmo':>10}{'PyTorch':>10}{'speed-up':>10}")
     rows = [("text encoding, batch 1", "text_encode_ms_b1"), ("text encoding, batch 8", "text_encode_ms_b8"),
             ("navigation step, batch 1", "nav_step_ms_b1"), ("navigation step, batch 8", "nav_step_ms_b8"),
             ("training step, batch 8 (6 steps)", "train_step_ms_b8")]
     for name, k in rows:
         print(f"{name:<34}{rust[k]:>10.2f}{tt[k]:>10.2f}{tt[k] / rust[k]:>9.2f}x")
-    print(json.dumps({"cosmo": rust, "torch": dict(tt, threads=torch.get_num_threads(), version=torch.__version__)}))
+    print(json.dumps({"cosmo": rust, "torch": dict(tt, threads=torch.get_num_threads(), version=torch.__version__,
+                                                  device=a.device)}))
 
 
 if __name__ == "__main__":

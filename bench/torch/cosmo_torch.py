@@ -345,8 +345,9 @@ def as_tensors(pano, mp):
     return pano["_t"], mp["_t"]
 
 
-def load(weights_path, cfg, requires_grad=False):
+def load(weights_path, cfg, requires_grad=False, device="cpu"):
     from safetensors.torch import load_file
 
-    params = {k: v.float().contiguous().requires_grad_(requires_grad) for k, v in load_file(weights_path).items()}
+    params = {k: v.float().contiguous().requires_grad_(requires_grad)
+              for k, v in load_file(weights_path, device=str(device)).items()}
     return Cosmo(params, cfg)

@@ -144,7 +144,7 @@ impl Agent {
         let (cfg, data, model, device) = py.detach(|| {
             let cfg = RunConfig::from_toml_file(&config).map_err(|e| e.in_file(&config))?;
             let (cfg, data) = prepare(&cfg).map_err(|e| e.in_file(&config))?;
-            let device = Device::default();
+            let device = cosmo::device::cpu();
             let model = load_nav(&checkpoint, Some(&cfg.model), &device)?;
             Ok::<_, cosmo::error::CosmoError>((cfg, data, model, device))
         })?;

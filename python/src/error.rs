@@ -92,6 +92,8 @@ impl From<cosmo::error::CosmoError> for Error {
             CosmoError::Load { file, .. } => data_error(file, "", msg),
             CosmoError::Config { file, key, .. } => data_error(file, key, msg),
             CosmoError::Input { field, .. } => data_error("", field, msg),
+            // The package computes on the CPU; a device error is not about data.
+            CosmoError::Device { .. } => PyOSError::new_err(msg),
         })
     }
 }

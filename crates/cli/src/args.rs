@@ -10,7 +10,9 @@
 //! - `--json` prints the results as one JSON object on the last stdout
 //!   line ([`JSON_HELP`]);
 //! - run folders are `OUT/<run.name>` for `demo`, `train` and `pretrain`
-//!   alike ([`run_folder`]).
+//!   alike ([`run_folder`]);
+//! - where the network computes is `--device` ([`DEVICE_HELP`]), overriding
+//!   a preset's `run.device`.
 //!
 //! Renamed flags keep their old spelling as a hidden clap `alias` for one
 //! release: `score --export`, `eval --submit` and `bench --export` are now
@@ -22,6 +24,30 @@ use anyhow::anyhow;
 
 /// Help of every `--json` flag.
 pub const JSON_HELP: &str = "Print the results as one JSON object, the last line on stdout, instead of the text (rates x100, as the text shows them)";
+
+/// Help of every `--device` flag.
+pub const DEVICE_HELP: &str = "Where the network computes: cpu (the fast path on a CPU), or with a binary built with `--features gpu`: vulkan, vulkan:N (the N-th discrete GPU), vulkan:cpu (a software driver such as Mesa's lavapipe), wgpu, wgpu:N, wgpu:cpu [default: the preset's run.device, else cpu]";
+
+/// `--device`, parsed by `cosmo::device::DeviceSpec`.
+#[derive(clap::Args, Clone, Copy, Debug, Default)]
+pub struct DeviceArg {
+    #[arg(long, value_name = "DEVICE", help = DEVICE_HELP)]
+    pub device: Option<cosmo::device::DeviceSpec>,
+}
+
+impl DeviceArg {
+    /// The device a run preset ends up with.
+    pub fn apply(self, cfg: &mut cosmo::train::runconfig::RunConfig) {
+        if let Some(d) = self.device {
+            cfg.run.device = d;
+        }
+    }
+
+    /// The device, opened (an error naming the feature or the driver).
+    pub fn open(self) -> anyhow::Result<cosmo::burn::prelude::Device> {
+        Ok(self.device.unwrap_or_default().open()?)
+    }
+}
 
 /// Help of a dataset folder read whole.
 const DATA_HELP: &str = "Dataset folder in the DUET layout: connectivity/ (or matterport/connectivity/), R2R/, REVERIE/, features/ (see `cosmo data check`)";

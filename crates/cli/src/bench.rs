@@ -80,6 +80,8 @@ pub struct Args {
     /// Threads for both sides with --vs-torch.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    #[command(flatten)]
+    pub device: crate::args::DeviceArg,
 }
 
 /// compare.py in the checkout this binary was built from, or under the
@@ -104,6 +106,10 @@ fn vs_torch(a: &Args) -> anyhow::Result<()> {
         .args(["--threads", &a.threads.to_string()])
         .args(["--reps", &a.reps.to_string()])
         .args(["--train-reps", &a.train_reps.to_string()])
+        .args([
+            "--cosmo-device",
+            &a.device.device.unwrap_or_default().to_string(),
+        ])
         .status()
         .with_context(|| format!("running python3 {}", script.display()))?;
     anyhow::ensure!(
@@ -121,6 +127,7 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
         Some(p) => RunConfig::from_toml_file(p)?,
         None => RunConfig::from_toml_str(cosmo::train::demo::COSMO_TOML, "<demo preset>")?,
     };
+    a.device.apply(&mut cfg);
     let dir = std::env::temp_dir().join(format!("cosmo_bench_train_{}", std::process::id()));
     cfg.run.out_dir = dir.clone();
     // Pretraining is timed whenever the config mixes tasks for it, even
@@ -145,7 +152,8 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
         println!(
             "{}",
             serde_json::json!({
-                "config": cfg.run.name, "threads": threads, "steps": a.steps,
+                "config": cfg.run.name, "device": cfg.run.device.to_string(),
+                "threads": threads, "steps": a.steps,
                 "batch": cfg.finetune.batch,
                 "pretrain_samples_per_s": pre, "finetune_samples_per_s": ft,
                 "eval_split": eval.map(|r| r.split.clone()),
@@ -192,7 +200,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     if let Some(part) = a.only {
         let part = part.name();
-        let ms = bench::run_one(part, a.reps, a.train_reps)
+        let ms = bench::run_one(part, a.reps, a.train_reps, &a.device.open()?)
             .with_context(|| format!("cosmo::bench::run_one knows no `{part}`"))?;
         if a.json {
             println!("{}", serde_json::json!({ "part": part, "median_ms": ms }));
@@ -201,11 +209,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let r = bench::run(Repeats {
-        text: a.reps.div_ceil(2),
-        nav: a.reps,
-        train: a.train_reps,
-    });
+    let r = bench::run(
+        Repeats {
+            text: a.reps.div_ceil(2),
+            nav: a.reps,
+            train: a.train_reps,
+        },
+        &a.device.device.unwrap_or_default(),
+    )?;
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
         return Ok(());
@@ -236,6 +247,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     for (name, ms, n) in rows {
         println!("  {name:<36}{ms:>10.2}  (median of {n})");
     }
+    println!(
+        "  training throughput, batch 8         {:>10.1}  episodes/s",
+        r.train_samples_per_s_b8
+    );
     println!(
         "  matmul rate: {:.1} GMAC/s at 296x312x1200, {:.1} GMAC/s at 1024^3",
         r.gemm_gmacs_ffn_b8, r.gemm_gmacs_1024

@@ -35,9 +35,12 @@ pub struct Args {
     /// the same JSON object is still the last stdout line).
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub device: crate::args::DeviceArg,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
+    a.device.open()?;
     let default = if a.quick {
         "runs/demo-quick"
     } else {
@@ -49,6 +52,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         quiet: a.quiet,
         sequential: a.sequential,
         force: a.force,
+        device: a.device.device.unwrap_or_default(),
     })?;
     let mut pictures = Vec::new();
     for agent in [&rep.cosmo, &rep.duet] {

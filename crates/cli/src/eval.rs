@@ -35,6 +35,8 @@ pub struct Args {
     pub swap_instructions: bool,
     #[arg(long, help = crate::args::JSON_HELP)]
     pub json: bool,
+    #[command(flatten)]
+    pub device: crate::args::DeviceArg,
 }
 
 /// The run folder `checkpoint` lies in, when it is one (holds config.toml).
@@ -57,6 +59,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(dir) = run_folder_of(&a.checkpoint) {
         cfg.run.out_dir = dir;
     }
+    a.device.apply(&mut cfg);
     let (cfg, mut data) = prepare(&cfg).map_err(|e| e.in_file(&a.config))?;
     let r = eval_checkpoint(&cfg, &data, &a.checkpoint, &a.split)?;
     // REVERIE: predictions carry predObjId (the best OG score at the final

@@ -35,6 +35,9 @@ pub struct Args {
     pub config: Option<PathBuf>,
     #[arg(long, help = crate::args::JSON_HELP)]
     pub json: bool,
+    /// Where the model is built for the probe (the counts do not depend on it).
+    #[command(flatten)]
+    pub device: crate::args::DeviceArg,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -42,7 +45,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(path) => NavModelConfig::from_toml_file(path)?,
         None => args.model.preset(),
     };
-    let info = cosmo::probe::model_info(&cfg, &cosmo::burn::prelude::Device::flex());
+    let info = cosmo::probe::model_info(&cfg, &args.device.open()?);
     if args.json {
         println!("{}", serde_json::to_string(&info)?);
         return Ok(());

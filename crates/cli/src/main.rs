@@ -21,6 +21,7 @@ mod bench;
 mod curves;
 mod demo;
 mod eval;
+mod experiment;
 mod info;
 mod outputs;
 mod pretrain;
@@ -63,6 +64,8 @@ enum Command {
     Pretrain(pretrain::Args),
     /// Greedy evaluation of a checkpoint; --out writes official-format predictions.
     Eval(eval::Args),
+    /// A grid of runs: variants x seeds of a preset, resumable, with mean +- std tables and curves.
+    Experiment(experiment::Args),
     /// Medians of text encoding, navigation and training steps (`--json`, `--out` for bench/torch).
     Bench(bench::Args),
 }
@@ -84,6 +87,7 @@ fn main() -> anyhow::Result<()> {
         Command::Pretrain(a) => pretrain::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Experiment(a) => experiment::run(a),
     }
 }
 

@@ -3,6 +3,8 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context;
+
 use cosmo::train::data::NavData;
 use cosmo::train::run::{claim_run_folder, prepare, train, Existing, RunOptions};
 use cosmo::train::runconfig::RunConfig;
@@ -41,6 +43,8 @@ pub struct Args {
     /// and goes on, giving up after 10 such steps in a row.
     #[arg(long, value_enum, default_value_t = NanPolicyArg::Stop)]
     pub nan_policy: NanPolicyArg,
+    #[command(flatten)]
+    pub device: crate::args::DeviceArg,
 }
 
 /// `--nan-policy` values.
@@ -65,6 +69,12 @@ impl Args {
     pub fn prepare(&self, pretrain_only: bool) -> anyhow::Result<(RunConfig, NavData)> {
         let mut cfg = RunConfig::from_toml_file(&self.config)?;
         crate::args::run_folder(&mut cfg, self.out.as_deref());
+        self.device.apply(&mut cfg);
+        // A device that cannot open fails here, before the folder is claimed.
+        cfg.run
+            .device
+            .open()
+            .with_context(|| format!("{}: run.device (or --device)", self.config.display()))?;
         let mode = match (self.resume, self.force) {
             (true, _) => Existing::Resume,
             (_, true) => Existing::Replace,

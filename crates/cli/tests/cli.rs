@@ -33,16 +33,28 @@ fn score_by_files(world: &Path, preds: &Path) -> Value {
     .json_line()
 }
 
-/// Every subcommand `cosmo --help` lists has a test in this file (this list)
-/// and a working `--help`, nested ones too. In a debug build clap checks
+/// Every subcommand `cosmo --help` lists has a test in this file (this list;
+/// `experiment`'s are in tests/experiment.rs) and a working `--help`, nested ones too. In a debug build clap checks
 /// each command's definition as it builds it for parsing, so this also runs
 /// `Command::debug_assert` on every subcommand (`Cli` itself is private to
 /// the binary; `cargo test -p cosmo-cli --bin cosmo` asserts it whole).
 #[test]
 fn cli_is_well_formed() {
     let tested = [
-        "info", "score", "env", "viz", "report", "synth", "baseline", "data", "demo", "train",
-        "pretrain", "eval", "bench",
+        "info",
+        "score",
+        "env",
+        "viz",
+        "report",
+        "synth",
+        "baseline",
+        "data",
+        "demo",
+        "train",
+        "pretrain",
+        "eval",
+        "experiment",
+        "bench",
     ];
     let help = ok(&["--help"]).stdout;
     let listed: Vec<&str> = help
@@ -1559,4 +1571,113 @@ fn demo_quick_trains_both_agents_and_replaces_old_runs_with_force() {
         &["demo", "--quick", "--quiet", "--out", &o],
         &["holds a run"],
     );
+}
+
+#[test]
+fn device_flags_are_checked_before_anything_is_written() {
+    usage(&["info", "--device", "cuda"], "unknown device `cuda`");
+    usage(
+        &["train", "--config", "x.toml", "--device", "vulkan:x"],
+        "vulkan:cpu",
+    );
+    let t = Tmp::new("device");
+    let cfg = t.join("tiny.toml");
+    let run = t.join("run");
+    let text = preset(&run, 0, 1, 4).replace("seed = 3\n", "seed = 3\ndevice = \"tpu\"\n");
+    write(&cfg, &text);
+    fails(
+        &["train", "--config", &arg(&cfg)],
+        &["tiny.toml", "run.device", "unknown device `tpu`"],
+    );
+    assert!(!run.exists(), "nothing written for a bad device");
+}
+
+/// Without `--features gpu` a GPU device is an error naming the feature and
+/// the packages, from every command that computes, before a run folder is
+/// claimed.
+#[cfg(not(feature = "gpu"))]
+#[test]
+fn a_gpu_device_needs_the_gpu_build() {
+    let needles = [
+        "device `vulkan:cpu`",
+        "--features gpu",
+        "mesa-vulkan-drivers",
+    ];
+    fails(
+        &["info", "--model", "tiny", "--device", "vulkan:cpu"],
+        &needles,
+    );
+    fails(
+        &["bench", "--only", "nav1", "--device", "vulkan:cpu"],
+        &needles,
+    );
+    let t = Tmp::new("device_gpu");
+    let cfg = t.join("tiny.toml");
+    let run = t.join("run");
+    write(&cfg, &preset(&run, 0, 1, 4));
+    fails(
+        &["train", "--config", &arg(&cfg), "--device", "vulkan:cpu"],
+        &needles,
+    );
+    assert!(
+        !run.exists(),
+        "nothing written for a device that cannot open"
+    );
+    let vk = preset(&run, 0, 1, 4).replace("seed = 3\n", "seed = 3\ndevice = \"vulkan:cpu\"\n");
+    write(&cfg, &vk);
+    fails(&["train", "--config", &arg(&cfg)], &needles);
+    // --device cpu overrides the preset's run.device.
+    ok(&[
+        "train",
+        "--config",
+        &arg(&cfg),
+        "--device",
+        "cpu",
+        "--quiet",
+    ]);
+    assert!(run.join("last.json").is_file());
+}
+
+/// With `--features gpu` (CI: on lavapipe, `COSMO_TEST_DEVICE=vulkan:cpu`):
+/// the CLI trains on the device, and its checkpoint evaluates to the same
+/// scores on the CPU.
+#[cfg(feature = "gpu")]
+#[test]
+fn train_on_the_gpu_then_evaluate_on_either_device() {
+    let device = std::env::var("COSMO_TEST_DEVICE").unwrap_or_else(|_| "vulkan:cpu".into());
+    let info = |d: &str| ok(&["info", "--model", "tiny", "--json", "--device", d]).json_line();
+    assert_eq!(info(&device)["parameters"], info("cpu")["parameters"]);
+    let t = Tmp::new("device_train");
+    let cfg = t.join("tiny.toml");
+    let run = t.join("run");
+    write(&cfg, &preset(&run, 1, 2, 4));
+    let c = arg(&cfg);
+    let j = ok(&[
+        "train", "--config", &c, "--device", &device, "--quiet", "--json",
+    ])
+    .json_line();
+    assert_eq!(j["finetune"]["steps"], 2, "{j}");
+    let ckpt = arg(&run.join("last"));
+    let eval = |d: &str| {
+        ok(&[
+            "eval",
+            "--config",
+            &c,
+            "--checkpoint",
+            &ckpt,
+            "--device",
+            d,
+            "--json",
+        ])
+        .json_line()
+    };
+    let (on_gpu, on_cpu) = (eval(&device), eval("cpu"));
+    for k in ["sr", "spl", "osr", "ne"] {
+        assert_eq!(on_gpu[k], on_cpu[k], "{k}: {on_gpu} vs {on_cpu}");
+    }
+    // The run resumes on the other device (run.device is not part of the
+    // config a resume must match).
+    ok(&[
+        "train", "--config", &c, "--resume", "--device", "cpu", "--quiet",
+    ]);
 }

@@ -8,7 +8,7 @@
 use cosmo::bench::{self, Repeats};
 
 fn main() {
-    let r = bench::run(Repeats::default());
+    let r = bench::run(Repeats::default(), &Default::default()).expect("the CPU device opens");
     println!(
         "COSMO, {} backend, {} threads, medians (ms)",
         r.backend, r.threads

@@ -50,6 +50,7 @@ impl Default for Repeats {
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchReport {
     pub model: String,
+    /// `burn-flex` on the CPU, else the device as `--device` spells it.
     pub backend: String,
     pub threads: usize,
     pub repeats: Repeats,
@@ -61,6 +62,8 @@ pub struct BenchReport {
     pub nav_step_ms_b8: f64,
     /// Teacher-forced 6-step episode: forward, backward, AdamW.
     pub train_step_ms_b8: f64,
+    /// Training episodes per second at batch 8 (from `train_step_ms_b8`).
+    pub train_samples_per_s_b8: f64,
     /// The machine's reference rate: burn f32 matmul in G multiply-adds/s, at
     /// the FFN shape of a batch-8 local branch (296x312 @ 312x1200) and at 1024^3.
     pub gemm_gmacs_ffn_b8: f64,
@@ -93,7 +96,7 @@ pub fn median_ms<S>(reps: usize, mut setup: impl FnMut() -> S, mut f: impl FnMut
 }
 
 /// Deterministic values in [-1, 1) (an LCG; the exported inputs carry them).
-fn filler(n: usize, seed: u64) -> Vec<f32> {
+pub fn filler(n: usize, seed: u64) -> Vec<f32> {
     let mut s = seed.wrapping_mul(0x9E3779B97F4A7C15) ^ 0xD1B54A32D192ED03;
     (0..n)
         .map(|_| {
@@ -326,7 +329,7 @@ pub fn nav_step_ms(model: &NavModel, b: usize, reps: usize, device: &Device) -> 
 pub fn train_step_ms(cfg: &NavModelConfig, b: usize, reps: usize, device: &Device) -> f64 {
     let ad = device.clone().autodiff();
     let ep = train_episode(cfg, b);
-    let mut m = Some(cfg.init(&ad));
+    let mut m = Some(cfg.init(&crate::device::cpu().autodiff()).fork(&ad));
     let mut opt = AdamWConfig::new().init();
     median_ms(
         reps,
@@ -353,13 +356,19 @@ pub fn threads() -> usize {
     rayon::current_num_threads()
 }
 
-pub fn run(reps: Repeats) -> BenchReport {
+/// The whole report on `device` (weights initialised on the CPU, so that
+/// every device runs the same model).
+pub fn run(reps: Repeats, device: &crate::device::DeviceSpec) -> Result<BenchReport, CosmoError> {
     let cfg = bench_config();
-    let device = Device::flex();
-    let model = cfg.init(&device);
-    BenchReport {
+    let spec = *device;
+    let device = spec.open()?;
+    let model = cfg.init(&crate::device::cpu()).to_device(&device);
+    let mut r = BenchReport {
         model: "cosmo".into(),
-        backend: "burn-flex".into(),
+        backend: match spec {
+            crate::device::DeviceSpec::Cpu => "burn-flex".into(),
+            gpu => gpu.to_string(),
+        },
         threads: threads(),
         repeats: reps,
         text_encode_ms_b1: text_encode_ms(&model, 1, reps.text, &device),
@@ -367,17 +376,19 @@ pub fn run(reps: Repeats) -> BenchReport {
         nav_step_ms_b1: nav_step_ms(&model, 1, reps.nav, &device),
         nav_step_ms_b8: nav_step_ms(&model, 8, reps.nav, &device),
         train_step_ms_b8: train_step_ms(&cfg, 8, reps.train, &device),
+        train_samples_per_s_b8: 0.0,
         gemm_gmacs_ffn_b8: gemm_gmacs(296, 312, 1200, 4 * reps.nav, &device),
         gemm_gmacs_1024: gemm_gmacs(1024, 1024, 1024, reps.text, &device),
-    }
+    };
+    r.train_samples_per_s_b8 = 8.0 / (r.train_step_ms_b8 * 1e-3);
+    Ok(r)
 }
 
 /// One measurement by name (text = text encoding at batch 8, nav1, nav8,
 /// train8), e.g. to run under a profiler; None for an unknown name.
-pub fn run_one(part: &str, reps: usize, train_reps: usize) -> Option<f64> {
+pub fn run_one(part: &str, reps: usize, train_reps: usize, device: &Device) -> Option<f64> {
     let cfg = bench_config();
-    let device = Device::flex();
-    let model = cfg.init(&device);
+    let model = cfg.init(&crate::device::cpu()).to_device(device);
     Some(match part {
         "text" => text_encode_ms(&model, 8, reps, &device),
         "nav1" => nav_step_ms(&model, 1, reps, &device),

@@ -16,6 +16,8 @@ pub enum CosmoError {
         key: String,
         detail: String,
     },
+    #[error("device `{spec}`: {detail}")]
+    Device { spec: String, detail: String },
     #[error("model input `{field}`: {detail}")]
     Input { field: &'static str, detail: String },
 }

@@ -40,6 +40,7 @@ pub mod blocks;
 pub mod branch;
 pub mod config;
 pub mod cost;
+pub mod device;
 pub mod embed;
 pub mod error;
 pub mod fused;

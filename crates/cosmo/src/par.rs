@@ -97,9 +97,12 @@ impl Par {
     /// counter is thread-local); and not on a thread [`keep_to_this_thread`]
     /// marked.
     pub fn for_weights<const D: usize>(weight: Tensor<D>) -> Self {
+        // Threads side by side pay on the CPU backend only.
+        let cpu = crate::device::fused_ops_apply(&weight.device());
         let autodiff = weight.into_dispatch().autodiff != Default::default();
         Self {
-            side_by_side: !autodiff
+            side_by_side: cpu
+                && !autodiff
                 && rayon::current_num_threads() >= 2
                 && !crate::cost::is_measuring()
                 && !KEPT.with(Cell::get),

@@ -90,7 +90,9 @@ fn assert_names(e: &CosmoError, file: &str, parsed: bool) -> &'static str {
             assert!(!detail.is_empty(), "no detail: {msg}");
             "err load"
         }
-        CosmoError::Input { .. } => panic!("a file error that names no file: {msg}"),
+        CosmoError::Input { .. } | CosmoError::Device { .. } => {
+            panic!("a file error that names no file: {msg}")
+        }
     }
 }
 

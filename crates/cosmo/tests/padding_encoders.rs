@@ -3,6 +3,8 @@
 //! each encoder (text, node, RSS, CS3, Mamba variants, branches) and the
 //! whole step. Also RSS and CS3 against their definitions written out with
 //! explicit flips of unpadded sequences.
+//!
+//! Device-neutral: CI runs it on the GPU path too (`COSMO_TEST_DEVICE`).
 
 use burn::prelude::*;
 use burn::tensor::{activation, Distribution};
@@ -20,7 +22,7 @@ const D: usize = 16;
 const TOL: f32 = 2e-5;
 
 fn dev() -> Device {
-    Device::flex()
+    common::test_device()
 }
 
 fn vals<const N: usize>(t: Tensor<N>) -> Vec<f32> {

@@ -271,7 +271,7 @@ fn unknown_keys_anywhere_are_refused() {
         ),
         (
             "[run]\nnmae = \"x\"",
-            "r.toml: key `run.nmae`: unknown field `nmae`, expected one of `name`, `out_dir`, `seed`, `task`",
+            "r.toml: key `run.nmae`: unknown field `nmae`, expected one of `name`, `out_dir`, `seed`, `task`, `device`",
         ),
         (
             "[pretrain.optim]\nlrr = 1.0",

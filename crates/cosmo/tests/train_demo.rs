@@ -1,6 +1,6 @@
 //! The demo job at its smoke size: COSMO and DUET trained side by side
 //! (two threads) end exactly where they end trained one after the other,
-//! and the report carries every agent the README's JSON line promises.
+//! and the report carries every agent the JSON line of docs/training.md promises.
 
 mod common;
 use common::Tmp;
@@ -18,6 +18,7 @@ fn side_by_side_training_gives_the_sequential_results() {
             quiet: true,
             sequential,
             force: false,
+            device: Default::default(),
         })
         .unwrap()
     };

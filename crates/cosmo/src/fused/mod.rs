@@ -4,10 +4,11 @@
 //! that each allocate a tensor. Beside them, the inference linear of
 //! [`mod@linear`] (gemm without its weight copy, shared over two cores).
 //!
-//! f32 tensors run the CPU kernels of [`kernels`] ([`FusedBackend`], for Flex
-//! and `Autodiff<Flex>` with hand-written backward passes); other dtypes (the
-//! f64 gradient checks) and shapes the kernels do not cover fall back to
-//! burn's composed ops, which are also the test oracle.
+//! f32 tensors on the CPU run the kernels of [`kernels`] ([`FusedBackend`],
+//! for Flex and `Autodiff<Flex>` with hand-written backward passes); other
+//! dtypes (the f64 gradient checks), shapes the kernels do not cover and
+//! other devices (a GPU: [`crate::device`]) fall back to burn's composed
+//! ops, which are also the test oracle.
 //!
 //! burn 0.22.1 itself has fused forward kernels for Flex (`layer_norm`,
 //! `softmax`, `gelu` via libm's scalar erff), but under Autodiff only GELU
@@ -41,6 +42,11 @@ fn f32s(ts: &[DType]) -> bool {
     ts.iter().all(|&d| d == DType::F32)
 }
 
+/// The fused kernels apply: f32 tensors on the CPU backend.
+fn fusable<const D: usize>(x: &Tensor<D>, ts: &[DType]) -> bool {
+    f32s(ts) && crate::device::fused_ops_apply(&x.device())
+}
+
 /// The epsilon of a burn `LayerNorm`. The field is private in burn 0.22.1;
 /// its display content is the one public view of it (formatted with `{}`,
 /// which round-trips f64 exactly).
@@ -60,7 +66,8 @@ pub fn layer_norm<const D: usize>(ln: &LayerNorm, x: Tensor<D>) -> Tensor<D> {
         return ln.forward(x);
     };
     let (gamma, beta) = (ln.gamma.val(), beta.val());
-    if !f32s(&[x.dtype(), gamma.dtype(), beta.dtype()]) || x.dims()[D - 1] != gamma.dims()[0] {
+    if !fusable(&x, &[x.dtype(), gamma.dtype(), beta.dtype()]) || x.dims()[D - 1] != gamma.dims()[0]
+    {
         return ln.forward(x);
     }
     Tensor::from_dispatch(Dispatch::fused_layer_norm(
@@ -78,7 +85,7 @@ pub fn linear<const D: usize>(layer: &burn::nn::Linear, x: Tensor<D>) -> Tensor<
         return layer.forward(x);
     };
     let (w, b) = (layer.weight.val(), bias.val());
-    if !f32s(&[x.dtype(), w.dtype(), b.dtype()]) || x.dims()[D - 1] != w.dims()[0] {
+    if !fusable(&x, &[x.dtype(), w.dtype(), b.dtype()]) || x.dims()[D - 1] != w.dims()[0] {
         return layer.forward(x);
     }
     Tensor::from_dispatch(Dispatch::fused_linear(
@@ -90,8 +97,16 @@ pub fn linear<const D: usize>(layer: &burn::nn::Linear, x: Tensor<D>) -> Tensor<
 
 /// Exact GELU, x Phi(x), as `burn::tensor::activation::gelu`.
 pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    if !f32s(&[x.dtype()]) {
-        return activation::gelu(x);
+    if !fusable(&x, &[x.dtype()]) {
+        // Written out with erf rather than burn's gelu: on backends without
+        // their own gelu_backward (the GPU's) burn differentiates the tanh
+        // approximation (off by ~1e-3), while erf's backward is exact.
+        let phi = x
+            .clone()
+            .div_scalar(std::f64::consts::SQRT_2)
+            .erf()
+            .add_scalar(1.0);
+        return x * phi.mul_scalar(0.5);
     }
     Tensor::from_dispatch(Dispatch::fused_gelu(x.into_dispatch()))
 }
@@ -106,7 +121,7 @@ pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
 /// navigation step b1 10.6 vs 11.5 ms, b8 55.3 vs 60.2 ms, text encoding
 /// b8 46.5 vs 54.1 ms.
 pub fn silu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    if !f32s(&[x.dtype()]) {
+    if !fusable(&x, &[x.dtype()]) {
         return activation::silu(x);
     }
     Tensor::from_dispatch(Dispatch::fused_silu(x.into_dispatch()))
@@ -115,7 +130,7 @@ pub fn silu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
 /// ln(1 + exp(beta x)) / beta (x where beta x > 20), as
 /// `burn::tensor::activation::softplus`.
 pub fn softplus<const D: usize>(x: Tensor<D>, beta: f64) -> Tensor<D> {
-    if !f32s(&[x.dtype()]) || beta <= 0.0 {
+    if !fusable(&x, &[x.dtype()]) || beta <= 0.0 {
         return activation::softplus(x, beta);
     }
     Tensor::from_dispatch(Dispatch::fused_softplus(x.into_dispatch(), beta))
@@ -138,7 +153,7 @@ pub fn masked_softmax_fused<const D: usize>(
 ) -> Tensor<D> {
     let (dx, dm) = (x.dims(), mask_add.dims());
     let fits = dm[D - 1] == dx[D - 1] && (0..D).all(|i| dm[i] == dx[i] || dm[i] == 1);
-    if !fits || !f32s(&[x.dtype(), mask_add.dtype()]) {
+    if !fits || !fusable(&x, &[x.dtype(), mask_add.dtype()]) {
         return composed_masked_softmax(x, scale, mask_add);
     }
     Tensor::from_dispatch(Dispatch::fused_masked_softmax(

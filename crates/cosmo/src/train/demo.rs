@@ -9,7 +9,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::prelude::*;
 use serde_json::{json, Value};
 
 use vln::annotations::Task;
@@ -18,6 +17,7 @@ use vln::graph::Connectivity;
 use vln::metrics::ground_truth::{GroundTruth, Task as GtTask};
 use vln::metrics::score::score_predictions;
 
+use crate::device::DeviceSpec;
 use crate::error::CosmoError;
 
 use super::data::vln_err;
@@ -39,6 +39,8 @@ pub struct DemoOptions {
     /// Delete the agents' earlier runs in `out_dir` and start over (without
     /// it a folder that holds them is refused).
     pub force: bool,
+    /// Where both agents train and are evaluated.
+    pub device: DeviceSpec,
 }
 
 /// One agent's headline numbers on val_unseen (rates x100, NE in metres).
@@ -129,9 +131,11 @@ impl DemoReport {
     }
 }
 
-fn load_config(text: &str, name: &str, out: &Path, quick: bool) -> Result<RunConfig, CosmoError> {
+fn load_config(text: &str, name: &str, opts: &DemoOptions) -> Result<RunConfig, CosmoError> {
+    let (out, quick) = (&opts.out_dir, opts.quick);
     let mut cfg = RunConfig::from_toml_str(text, name)?;
     cfg.run.out_dir = out.join(&cfg.run.name);
+    cfg.run.device = opts.device;
     if quick {
         let s = &mut cfg.data.synth;
         s.houses = 8;
@@ -175,7 +179,7 @@ fn run_agent(
         32,
         0,
         cfg.finetune.max_actions,
-        &Device::default(),
+        &cfg.run.device.open()?,
     )?;
     // Score the official-format predictions with the file-level evaluator.
     let preds_path = cfg.run.out_dir.join("val_unseen_predictions.json");
@@ -200,18 +204,8 @@ fn run_agent(
 
 pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, CosmoError> {
     let started = Instant::now();
-    let cosmo_cfg = load_config(
-        COSMO_TOML,
-        "configs/run_demo_cosmo.toml",
-        &opts.out_dir,
-        opts.quick,
-    )?;
-    let duet_cfg = load_config(
-        DUET_TOML,
-        "configs/run_demo_duet.toml",
-        &opts.out_dir,
-        opts.quick,
-    )?;
+    let cosmo_cfg = load_config(COSMO_TOML, "configs/run_demo_cosmo.toml", opts)?;
+    let duet_cfg = load_config(DUET_TOML, "configs/run_demo_duet.toml", opts)?;
     let mode = if opts.force {
         Existing::Replace
     } else {

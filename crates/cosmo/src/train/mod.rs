@@ -7,6 +7,7 @@ pub mod checkpoint;
 pub mod data;
 pub mod demo;
 pub mod evaluate;
+pub mod experiment;
 pub mod failpoint;
 pub mod log;
 pub mod mrc;

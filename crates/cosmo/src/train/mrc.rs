@@ -129,7 +129,7 @@ mod tests {
 
     #[test]
     fn kl_matches_a_hand_computed_value() {
-        let device = Device::default();
+        let device = crate::device::cpu();
         let p = Tensor::<1>::from_data(TensorData::new(vec![0.0f32, 0.0], [2]), &device)
             .reshape([1, 2]);
         let t = Tensor::<1>::from_data(TensorData::new(vec![(3f32).ln(), 0.0], [2]), &device)

@@ -110,11 +110,14 @@ fn host(t: &Tensor<2>) -> Vec<f32> {
         .expect("f32 scores")
 }
 
+/// Host copy of a mask; read as integers, as a GPU stores bools as u32.
 fn host_mask(t: &Tensor<2, Bool>) -> Vec<bool> {
     t.clone()
+        .int()
         .into_data()
-        .try_to_vec::<bool>()
-        .expect("bool mask")
+        .iter::<i64>()
+        .map(|v| v != 0)
+        .collect()
 }
 
 /// Softmax probability of the stop token (index 0) over a row's valid tokens.

@@ -227,25 +227,30 @@ fn resumable(
     Ok(found)
 }
 
-/// Every `key = value` of a TOML table, nested keys dotted.
-fn flat(prefix: &str, t: &toml::Table, out: &mut std::collections::BTreeMap<String, String>) {
-    for (k, v) in t {
-        let key = if prefix.is_empty() {
-            k.clone()
-        } else {
-            format!("{prefix}.{k}")
-        };
-        match v {
-            toml::Value::Table(inner) => flat(&key, inner, out),
-            v => {
-                out.insert(key, v.to_string());
+/// Every `key = value` of a TOML table, nested keys dotted:
+/// `{ model = { hidden = 64 } }` gives ("model.hidden", 64).
+pub(crate) fn dotted_entries(t: &toml::Table) -> Vec<(String, toml::Value)> {
+    fn walk(prefix: &str, t: &toml::Table, out: &mut Vec<(String, toml::Value)>) {
+        for (k, v) in t {
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            match v {
+                toml::Value::Table(inner) => walk(&key, inner, out),
+                v => out.push((key, v.clone())),
             }
         }
     }
+    let mut out = Vec::new();
+    walk("", t, &mut out);
+    out
 }
 
 /// Refuses to resume with a config other than the one in the run's
-/// `config.toml` (its folder and the data-derived vocab size aside).
+/// `config.toml` (its folder, its device and the data-derived vocab size
+/// aside).
 fn same_config(cfg: &RunConfig) -> Result<(), CosmoError> {
     let path = cfg.run.out_dir.join("config.toml");
     if !path.exists() {
@@ -253,18 +258,16 @@ fn same_config(cfg: &RunConfig) -> Result<(), CosmoError> {
     }
     let mut old = RunConfig::from_toml_file(&path)?;
     old.run.out_dir = cfg.run.out_dir.clone();
+    old.run.device = cfg.run.device;
     old.model.vocab = cfg.model.vocab;
     if old == *cfg {
         return Ok(());
     }
-    let table = |c: &RunConfig| {
-        let mut m = std::collections::BTreeMap::new();
-        flat(
-            "",
-            &toml::from_str(&c.to_toml()).unwrap_or_default(),
-            &mut m,
-        );
-        m
+    let table = |c: &RunConfig| -> std::collections::BTreeMap<String, String> {
+        dotted_entries(&toml::from_str(&c.to_toml()).unwrap_or_default())
+            .into_iter()
+            .map(|(k, v)| (k, v.to_string()))
+            .collect()
     };
     let (was, now) = (table(&old), table(cfg));
     let none = String::from("(unset)");
@@ -352,7 +355,8 @@ pub fn claim_run_folder(
 /// so that a damaged or foreign one is refused before anything in the run
 /// folder is written; a folder without any is an error (nothing to resume).
 fn check_resume(cfg: &RunConfig, data: &NavData, pretrain_only: bool) -> Result<(), CosmoError> {
-    let device = train_device();
+    // On the CPU whatever run.device is: files are device-neutral.
+    let device = crate::device::cpu().autodiff();
     for (phase, base) in resumable(cfg, pretrain_only)? {
         if phase == "pretrain" {
             let m = pretrain_model(cfg, data, &device);
@@ -398,36 +402,53 @@ pub struct RunOutcome {
     pub log_path: PathBuf,
 }
 
-fn train_device() -> Device {
-    Device::default().autodiff()
+/// A fresh model, initialised on the CPU from `seed` (so that a seed gives
+/// the same weights on every device) and then moved to the training
+/// `device`, its parameters tracked there.
+fn fresh<M: burn::module::Module>(
+    seed: u64,
+    device: &Device,
+    init: impl FnOnce(&Device) -> M,
+) -> M {
+    let cpu = crate::device::cpu().autodiff();
+    let m = {
+        // Parameters are drawn lazily: materialised under the lock too.
+        let _rng = burn_rng_lock();
+        cpu.seed(seed);
+        let m = init(&cpu);
+        materialize(&m);
+        m
+    };
+    if crate::device::fused_ops_apply(device) {
+        return m;
+    }
+    // Dropout draws from the device's own generator.
+    device.seed(seed);
+    m.fork(device)
 }
 
 /// A fresh pretraining model (navigation model and heads) of the run.
 fn pretrain_model(cfg: &RunConfig, data: &NavData, device: &Device) -> PretrainModel {
-    let _rng = burn_rng_lock();
-    device.seed(Rng::stream(cfg.run.seed, purpose::INIT, 0).next_u64());
-    let m = PretrainModel::new(
-        cfg.model.init(device),
-        cfg.model.hidden,
-        cfg.model.vocab,
-        if cfg.pretrain.mrc > 0.0 {
-            data.logit_dim()
-        } else {
-            0
-        },
-        device,
-    );
-    materialize(&m);
-    m
+    let seed = Rng::stream(cfg.run.seed, purpose::INIT, 0).next_u64();
+    fresh(seed, device, |d| {
+        PretrainModel::new(
+            cfg.model.init(d),
+            cfg.model.hidden,
+            cfg.model.vocab,
+            if cfg.pretrain.mrc > 0.0 {
+                data.logit_dim()
+            } else {
+                0
+            },
+            d,
+        )
+    })
 }
 
 /// A fresh navigation model of the run (fine-tuning without pretraining).
 fn nav_model(cfg: &RunConfig, device: &Device) -> NavModel {
-    let _rng = burn_rng_lock();
-    device.seed(Rng::stream(cfg.run.seed, purpose::INIT, 1).next_u64());
-    let m = cfg.model.init(device);
-    materialize(&m);
-    m
+    let seed = Rng::stream(cfg.run.seed, purpose::INIT, 1).next_u64();
+    fresh(seed, device, |d| cfg.model.init(d))
 }
 
 /// Pretraining; returns the navigation model (heads dropped).
@@ -446,7 +467,7 @@ pub fn pretrain(
             detail: "the OG task needs REVERIE data (run.task = \"reverie\")".into(),
         });
     }
-    let device = train_device();
+    let device = cfg.run.device.open()?.autodiff();
     let model = pretrain_model(cfg, data, &device);
     let train = data.split("train")?;
     let mut order = DataOrder::new(cfg.run.seed, train.len());
@@ -531,8 +552,8 @@ pub fn finetune(
     log: &mut JsonlLog,
 ) -> Result<(NavModel, PhaseSummary, Vec<EvalResult>), CosmoError> {
     let f = &cfg.finetune;
-    let device = train_device();
-    let eval_device = Device::default();
+    let eval_device = cfg.run.device.open()?;
+    let device = eval_device.clone().autodiff();
     let model = match init {
         Some(m) => m,
         None => nav_model(cfg, &device),
@@ -772,7 +793,7 @@ pub fn eval_checkpoint(
     checkpoint: &Path,
     split: &str,
 ) -> Result<EvalResult, CosmoError> {
-    let device = Device::default();
+    let device = cfg.run.device.open()?;
     let model = super::checkpoint::load_nav(checkpoint, Some(&cfg.model), &device)?;
     evaluate(
         &model,

@@ -10,6 +10,7 @@ use vln::features::FEAT_DIM;
 use vln::synth::Split;
 
 use crate::config::{float_in, int_in, parse_table, Bound, NavModelConfig};
+use crate::device::DeviceSpec;
 use crate::error::CosmoError;
 
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq)]
@@ -27,6 +28,16 @@ pub struct RunSection {
     pub out_dir: PathBuf,
     pub seed: u64,
     pub task: Task,
+    /// Where training and validation compute: `cpu` (the default), `vulkan`,
+    /// `vulkan:N`, `vulkan:cpu`, `wgpu`... (see [`crate::device`]);
+    /// `--device` overrides it. Data stays on the host and checkpoints load
+    /// on any device, so a run may resume elsewhere.
+    #[serde(skip_serializing_if = "is_cpu")]
+    pub device: DeviceSpec,
+}
+
+fn is_cpu(d: &DeviceSpec) -> bool {
+    *d == DeviceSpec::Cpu
 }
 
 impl Default for RunSection {
@@ -36,6 +47,7 @@ impl Default for RunSection {
             out_dir: PathBuf::from("runs/run"),
             seed: 0,
             task: Task::R2r,
+            device: DeviceSpec::Cpu,
         }
     }
 }

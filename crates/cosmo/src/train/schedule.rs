@@ -53,9 +53,8 @@ pub fn materialize<M: Module>(m: &M) {
     m.visit(&mut V);
 }
 
-fn norm_sq_of<const D: usize>(g: &GradientsParams, id: ParamId) -> Option<f64> {
-    g.get::<D>(id)
-        .map(|t| t.square().sum().into_scalar::<f32>() as f64)
+fn norm_sq_of<const D: usize>(g: &GradientsParams, id: ParamId) -> Option<Tensor<1>> {
+    g.get::<D>(id).map(|t| t.square().sum())
 }
 
 fn scale<const D: usize>(g: &mut GradientsParams, id: ParamId, f: f64) {
@@ -68,17 +67,27 @@ fn scale<const D: usize>(g: &mut GradientsParams, id: ParamId, f: f64) {
 /// (no-op for `max_norm <= 0`); returns the norm before clipping.
 pub fn clip_global_norm<M: Module>(model: &M, grads: &mut GradientsParams, max_norm: f64) -> f64 {
     let ids = param_ids(model);
-    let mut total = 0.0;
-    for (id, rank) in &ids {
-        total += match rank {
+    let squares: Vec<Tensor<1>> = ids
+        .iter()
+        .filter_map(|(id, rank)| match rank {
             1 => norm_sq_of::<1>(grads, *id),
             2 => norm_sq_of::<2>(grads, *id),
             3 => norm_sq_of::<3>(grads, *id),
             4 => norm_sq_of::<4>(grads, *id),
             _ => None,
-        }
-        .unwrap_or(0.0);
-    }
+        })
+        .collect();
+    // One read of the device for all parameters (on a GPU each read is a
+    // sync), summed in f64 in parameter order.
+    let total: f64 = if squares.is_empty() {
+        0.0
+    } else {
+        Tensor::cat(squares, 0)
+            .into_data()
+            .iter::<f32>()
+            .map(f64::from)
+            .sum()
+    };
     let norm = total.sqrt();
     if max_norm > 0.0 && norm > max_norm {
         let f = max_norm / (norm + 1e-6);

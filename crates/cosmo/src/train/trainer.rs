@@ -323,5 +323,5 @@ fn model_device<M: Module>(model: &M) -> Device {
         .devices()
         .into_iter()
         .next()
-        .unwrap_or_else(|| Device::default().autodiff())
+        .unwrap_or_else(|| crate::device::cpu().autodiff())
 }

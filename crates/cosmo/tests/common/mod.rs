@@ -7,6 +7,18 @@ use std::path::PathBuf;
 use cosmo::train::data::NavData;
 use cosmo::train::evaluate::EvalResult;
 
+/// The device of the tests that hold on every device:
+/// `COSMO_TEST_DEVICE` as `--device` spells it (CI's GPU build sets
+/// `vulkan:cpu`), else the CPU.
+pub fn test_device() -> cosmo::burn::prelude::Device {
+    let spec = std::env::var("COSMO_TEST_DEVICE").unwrap_or_else(|_| "cpu".into());
+    let spec: cosmo::device::DeviceSpec = spec
+        .parse()
+        .unwrap_or_else(|e| panic!("COSMO_TEST_DEVICE: {e}"));
+    spec.open()
+        .unwrap_or_else(|e| panic!("COSMO_TEST_DEVICE: {e}"))
+}
+
 /// max |a - b| over equal-length slices (0 if empty), or NaN if any
 /// difference is NaN: a fold with `f32::max` skips NaN, so a NaN output
 /// would pass every tolerance.

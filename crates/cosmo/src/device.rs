@@ -1,0 +1,269 @@
+//! Which device a run computes on.
+//!
+//! `cpu` is burn's Flex backend with cosmo's fused CPU kernels: the default
+//! and the fast path on a CPU. With the `gpu` cargo feature, `vulkan` and
+//! `wgpu` are adapters of burn's CubeCL backend; there the fused ops run as
+//! burn's composed tensor ops (see [`fused_ops_apply`]).
+//!
+//! Spelled `cpu`, `vulkan`, `vulkan:N` (the N-th discrete GPU), `vulkan:cpu`
+//! (a software driver such as Mesa's lavapipe, which wgpu never picks by
+//! itself), and the same for `wgpu` (Vulkan, Metal or DX12, whichever the
+//! machine has). `vulkan` alone is wgpu's pick, a high-power GPU first, or
+//! what `CUBECL_WGPU_DEFAULT_DEVICE` names.
+
+use std::fmt;
+use std::str::FromStr;
+
+use burn::prelude::Device;
+use serde::{Deserialize, Serialize};
+
+use crate::error::CosmoError;
+
+/// Which adapter of a graphics API.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Adapter {
+    /// wgpu's choice (or `CUBECL_WGPU_DEFAULT_DEVICE`).
+    Default,
+    /// The N-th discrete GPU.
+    Discrete(usize),
+    /// A CPU adapter: a software Vulkan driver (lavapipe).
+    Cpu,
+}
+
+/// A device as the command line and `run.device` spell it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum DeviceSpec {
+    #[default]
+    Cpu,
+    Vulkan(Adapter),
+    Wgpu(Adapter),
+}
+
+/// What `--device` and `run.device` accept, for error messages and `--help`.
+pub const SPELLINGS: &str = "cpu, vulkan, vulkan:N, vulkan:cpu, wgpu, wgpu:N or wgpu:cpu";
+
+impl FromStr for DeviceSpec {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("unknown device `{s}`: expected {SPELLINGS}");
+        let (api, adapter) = match s.split_once(':') {
+            Some((api, a)) => (api, Some(a)),
+            None => (s, None),
+        };
+        let adapter = match adapter {
+            None => Adapter::Default,
+            Some("cpu") => Adapter::Cpu,
+            Some(n) => Adapter::Discrete(n.parse().map_err(|_| bad())?),
+        };
+        match api {
+            "cpu" if adapter == Adapter::Default => Ok(DeviceSpec::Cpu),
+            "vulkan" => Ok(DeviceSpec::Vulkan(adapter)),
+            "wgpu" => Ok(DeviceSpec::Wgpu(adapter)),
+            _ => Err(bad()),
+        }
+    }
+}
+
+impl TryFrom<String> for DeviceSpec {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        s.parse()
+    }
+}
+
+impl From<DeviceSpec> for String {
+    fn from(d: DeviceSpec) -> String {
+        d.to_string()
+    }
+}
+
+impl fmt::Display for DeviceSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (api, adapter) = match self {
+            DeviceSpec::Cpu => return f.write_str("cpu"),
+            DeviceSpec::Vulkan(a) => ("vulkan", a),
+            DeviceSpec::Wgpu(a) => ("wgpu", a),
+        };
+        match adapter {
+            Adapter::Default => f.write_str(api),
+            Adapter::Discrete(n) => write!(f, "{api}:{n}"),
+            Adapter::Cpu => write!(f, "{api}:cpu"),
+        }
+    }
+}
+
+/// The CPU device (Flex), for what always runs on the host: data
+/// preparation, model initialisation (so that a seed gives the same weights
+/// on every device), checkpoint files.
+pub fn cpu() -> Device {
+    Device::flex()
+}
+
+impl DeviceSpec {
+    /// The device, checked to compute: a GPU one runs a two-element sum
+    /// first, so that a missing driver or adapter is an error naming what to
+    /// install, not a panic deep inside the first training step.
+    pub fn open(self) -> Result<Device, CosmoError> {
+        let err = |detail: String| CosmoError::Device {
+            spec: self.to_string(),
+            detail,
+        };
+        if self == DeviceSpec::Cpu {
+            return Ok(cpu());
+        }
+        #[cfg(feature = "gpu")]
+        {
+            gpu::open(self).map_err(err)
+        }
+        #[cfg(not(feature = "gpu"))]
+        {
+            Err(err(
+                "this binary was built without GPU support; rebuild with \
+                 `cargo build --release -p cosmo-cli --features gpu` (run time needs \
+                 libvulkan.so.1 and a Vulkan driver: Debian's libvulkan1 and \
+                 mesa-vulkan-drivers, or the GPU vendor's driver)"
+                    .into(),
+            ))
+        }
+    }
+}
+
+/// Whether `device` is the CPU backend, whose fused kernels (cosmo's backend
+/// extensions) apply; elsewhere the same maths runs as composed tensor ops.
+/// Without the `gpu` feature Flex is the only backend compiled in.
+#[inline]
+pub fn fused_ops_apply(device: &Device) -> bool {
+    #[cfg(feature = "gpu")]
+    {
+        matches!(
+            device.as_dispatch().clone().inner(),
+            burn::backend::DispatchDevice::Flex(_)
+        )
+    }
+    #[cfg(not(feature = "gpu"))]
+    {
+        let _ = device;
+        true
+    }
+}
+
+#[cfg(feature = "gpu")]
+mod gpu {
+    use std::cell::Cell;
+    use std::sync::Once;
+
+    use super::{Adapter, DeviceSpec};
+    use burn::backend::{WgpuBackend, WgpuDevice, WgpuDeviceKind};
+    use burn::prelude::{Device, Tensor};
+
+    thread_local!(static QUIET: Cell<bool> = const { Cell::new(false) });
+
+    /// `f`, a panic in it caught and not reported on stderr. The panic hook
+    /// is process-wide: it is wrapped once, and stays silent only on this
+    /// thread while `f` runs, so other threads' panics still print.
+    fn quietly<R>(f: impl FnOnce() -> R + std::panic::UnwindSafe) -> std::thread::Result<R> {
+        static WRAP: Once = Once::new();
+        WRAP.call_once(|| {
+            let report = std::panic::take_hook();
+            std::panic::set_hook(Box::new(move |info| {
+                if !QUIET.with(Cell::get) {
+                    report(info)
+                }
+            }));
+        });
+        QUIET.with(|q| q.set(true));
+        let r = std::panic::catch_unwind(f);
+        QUIET.with(|q| q.set(false));
+        r
+    }
+
+    pub(super) fn open(spec: DeviceSpec) -> Result<Device, String> {
+        let kind = |a: Adapter| match a {
+            Adapter::Default => WgpuDeviceKind::DefaultDevice,
+            Adapter::Discrete(n) => WgpuDeviceKind::DiscreteGpu(n),
+            Adapter::Cpu => WgpuDeviceKind::Cpu,
+        };
+        // Pinned to Vulkan, with the shader compiler the build has (WGSL
+        // through naga; cubecl's SPIR-V with `gpu-spirv`).
+        let device = match spec {
+            DeviceSpec::Cpu => return Ok(super::cpu()),
+            DeviceSpec::Vulkan(a) => Device::new(WgpuDevice::new(kind(a)).on(WgpuBackend::Vulkan)),
+            DeviceSpec::Wgpu(a) => Device::new(WgpuDevice::new(kind(a)).on(WgpuBackend::Auto)),
+        };
+        // cubecl opens the adapter lazily and panics when there is none;
+        // the probe turns that into an error, without the panic's report.
+        let probe = quietly(|| {
+            Tensor::<1>::from_floats([1.0, 2.0], &device)
+                .sum()
+                .into_scalar::<f32>()
+        });
+        match probe {
+            Ok(s) if s == 3.0 => Ok(device),
+            Ok(s) => Err(format!("the device computed 1 + 2 = {s}")),
+            Err(p) => {
+                let why = p
+                    .downcast_ref::<String>()
+                    .map(String::as_str)
+                    .or_else(|| p.downcast_ref::<&str>().copied())
+                    .unwrap_or("no reason given");
+                Err(format!(
+                    "no such adapter ({why}); check `vulkaninfo --summary` (Debian: \
+                     vulkan-tools), that libvulkan1 and a driver are installed, and for a \
+                     software driver name it: {}:cpu",
+                    match spec {
+                        DeviceSpec::Wgpu(_) => "wgpu",
+                        _ => "vulkan",
+                    }
+                ))
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_spelling_round_trips_and_bad_ones_name_the_choices() {
+        for s in [
+            "cpu",
+            "vulkan",
+            "vulkan:0",
+            "vulkan:3",
+            "vulkan:cpu",
+            "wgpu",
+            "wgpu:1",
+            "wgpu:cpu",
+        ] {
+            let d: DeviceSpec = s.parse().unwrap();
+            assert_eq!(d.to_string(), s);
+        }
+        assert_eq!(
+            "vulkan:2".parse::<DeviceSpec>(),
+            Ok(DeviceSpec::Vulkan(Adapter::Discrete(2)))
+        );
+        for s in ["cuda", "cpu:0", "vulkan:x", "", "wgpu:-1"] {
+            let e = s.parse::<DeviceSpec>().unwrap_err();
+            assert!(
+                e.contains(SPELLINGS) && e.contains(&format!("`{s}`")),
+                "{e}"
+            );
+        }
+    }
+
+    #[cfg(not(feature = "gpu"))]
+    #[test]
+    fn a_gpu_device_without_the_feature_names_the_feature_and_packages() {
+        let e = DeviceSpec::Vulkan(Adapter::Cpu)
+            .open()
+            .unwrap_err()
+            .to_string();
+        for want in ["vulkan:cpu", "--features gpu", "mesa-vulkan-drivers"] {
+            assert!(e.contains(want), "{e}");
+        }
+        assert!(DeviceSpec::Cpu.open().is_ok());
+    }
+}

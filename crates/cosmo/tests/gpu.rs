@@ -1,0 +1,455 @@
+//! The GPU path (`--features gpu`) against the CPU one: every fused op, the
+//! selective scan (values and all gradients), the whole model's outputs and
+//! gradients, a short training run and checkpoints moved between devices.
+//! On the CPU the fused kernels run; on the GPU burn's composed ops do, so
+//! the CPU kernels are the GPU path's oracle and the other way round.
+//!
+//! The device is `COSMO_TEST_DEVICE` (default `vulkan:cpu`, Mesa's lavapipe:
+//! what CI runs); shapes are small because lavapipe is slow.
+//!
+//! ```text
+//! COSMO_TEST_DEVICE=vulkan:cpu cargo test -p cosmo --features gpu --test gpu
+//! ```
+#![cfg(feature = "gpu")]
+
+use std::path::{Path, PathBuf};
+
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::nn::{LayerNormConfig, LinearConfig};
+use burn::prelude::*;
+use cosmo::config::NavModelConfig;
+use cosmo::device::{cpu, DeviceSpec};
+use cosmo::model::NavModel;
+use cosmo::train::checkpoint;
+use cosmo::train::evaluate::EvalResult;
+use cosmo::train::log::JsonlLog;
+use cosmo::train::run::{eval_checkpoint, prepare, train, RunOptions};
+use cosmo::train::runconfig::RunConfig;
+use cosmo::{bench, fused, probe, scan};
+
+mod common;
+use common::max_abs_diff;
+
+const TOL: f32 = 1e-4;
+
+fn gpu_spec() -> DeviceSpec {
+    let s = std::env::var("COSMO_TEST_DEVICE").unwrap_or_else(|_| "vulkan:cpu".into());
+    s.parse()
+        .unwrap_or_else(|e| panic!("COSMO_TEST_DEVICE: {e}"))
+}
+
+fn gpu() -> Device {
+    gpu_spec()
+        .open()
+        .unwrap_or_else(|e| panic!("{e} (set COSMO_TEST_DEVICE)"))
+}
+
+fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().iter::<f32>().collect()
+}
+
+/// Deterministic values in [-1, 1).
+fn filler(n: usize, seed: u64) -> Vec<f32> {
+    bench::filler(n, seed)
+}
+
+fn close(what: &str, got: &[f32], want: &[f32], tol: f32) {
+    let scale = want.iter().fold(1f32, |m, x| m.max(x.abs()));
+    let d = max_abs_diff(got, want);
+    assert!(d <= tol * scale, "{what}: off by {d} (scale {scale})");
+}
+
+#[test]
+fn the_device_is_not_the_cpu_backend() {
+    assert!(gpu_spec() != DeviceSpec::Cpu);
+    assert!(!cosmo::device::fused_ops_apply(&gpu()));
+    assert!(cosmo::device::fused_ops_apply(&cpu()));
+    assert!(cosmo::device::fused_ops_apply(&cpu().autodiff()));
+}
+
+/// `f` of one input on both devices (given the device, autodiff or not):
+/// outputs, and the gradient of a weighted sum of the outputs, must agree.
+fn op_on_both<const D: usize>(
+    what: &str,
+    shape: [usize; D],
+    seed: u64,
+    f: impl Fn(Tensor<D>, &Device) -> Tensor<D>,
+) {
+    let n: usize = shape.iter().product();
+    let (x, w) = (filler(n, seed), filler(n, seed + 1));
+    let input = |dev: &Device| Tensor::<1>::from_floats(x.as_slice(), dev).reshape(shape);
+    let tracked = |dev: &Device| {
+        let x = input(dev).require_grad();
+        let y = f(x.clone(), dev);
+        let loss = (y.clone() * Tensor::<1>::from_floats(w.as_slice(), dev).reshape(shape)).sum();
+        let g = loss.backward();
+        (host(y), host(x.grad(&g).expect("x has a gradient")))
+    };
+    let (y_cpu, g_cpu) = tracked(&cpu().autodiff());
+    let (y_gpu, g_gpu) = tracked(&gpu().autodiff());
+    close(&format!("{what} forward"), &y_gpu, &y_cpu, TOL);
+    close(&format!("{what} backward"), &g_gpu, &g_cpu, TOL);
+    // Inference: the CPU's forward kernels, not their tracked wrappers.
+    let plain = |dev: &Device| host(f(input(dev), dev));
+    close(
+        &format!("{what} inference"),
+        &plain(&gpu()),
+        &plain(&cpu()),
+        TOL,
+    );
+}
+
+#[test]
+fn activations_equal_the_cpu_kernels() {
+    op_on_both("gelu", [3, 5, 33], 1, |x, _| fused::gelu(x.mul_scalar(3.0)));
+    op_on_both("silu", [3, 5, 33], 2, |x, _| fused::silu(x.mul_scalar(3.0)));
+    for (beta, seed) in [(1.0, 3), (2.0, 4)] {
+        op_on_both(&format!("softplus beta {beta}"), [4, 17], seed, |x, _| {
+            fused::softplus(x.mul_scalar(30.0), beta)
+        });
+    }
+}
+
+#[test]
+fn masked_softmax_equals_the_cpu_kernel() {
+    let [b, h, q, s] = [2, 3, 4, 9];
+    // Item 0 attends to 6 keys, item 1 to all 9.
+    let mask: Vec<f32> = (0..b * s)
+        .map(|i| if i / s == 0 && i % s >= 6 { -1e9 } else { 0.0 })
+        .collect();
+    op_on_both("masked softmax", [b, h, q, s], 5, |x, dev| {
+        let m = Tensor::<1>::from_floats(mask.as_slice(), dev).reshape([b, 1, 1, s]);
+        fused::masked_softmax_fused(x.mul_scalar(4.0), 0.125, m)
+    });
+}
+
+#[test]
+fn layer_norm_and_linear_equal_the_cpu_kernels() {
+    let (d, n) = (37, 23);
+    let mut ln = LayerNormConfig::new(d).init(&cpu());
+    ln.gamma = Param::from_tensor(
+        Tensor::<1>::from_floats(filler(d, 7).as_slice(), &cpu()).add_scalar(1.0),
+    );
+    ln.beta = Some(Param::from_tensor(Tensor::<1>::from_floats(
+        filler(d, 8).as_slice(),
+        &cpu(),
+    )));
+    op_on_both("layer norm", [2, 5, d], 9, |x, dev| {
+        fused::layer_norm(
+            &ln.clone().to_device(dev),
+            x.mul_scalar(3.0).add_scalar(0.5),
+        )
+    });
+    // d -> n -> d, so that the one-input helper serves the linear too.
+    let (lin, back) = (
+        LinearConfig::new(d, n).init(&cpu()),
+        LinearConfig::new(n, d).init(&cpu()),
+    );
+    op_on_both("linear", [3, 4, d], 10, |x, dev| {
+        let (lin, back) = (lin.clone().to_device(dev), back.clone().to_device(dev));
+        fused::linear(&back, fused::linear(&lin, x))
+    });
+}
+
+/// Scan inputs: u, delta (> 0), a (< 0), b, c, d, with the last steps of
+/// item 1 padded (delta = u = 0) as the callers pad.
+fn scan_inputs(bs: usize, t: usize, e: usize, n: usize) -> [Vec<f32>; 6] {
+    let mut u = filler(bs * t * e, 11);
+    let mut delta: Vec<f32> = filler(bs * t * e, 12)
+        .iter()
+        .map(|x| (1.0 + (2.0 * x).exp()).ln() * 0.5)
+        .collect();
+    for ti in t - 2..t {
+        for ei in 0..e {
+            let i = (t + ti) * e + ei;
+            u[i] = 0.0;
+            delta[i] = 0.0;
+        }
+    }
+    let a = filler(e * n, 13)
+        .iter()
+        .map(|x| -(x.abs() + 0.1) * 2.0)
+        .collect();
+    [
+        u,
+        delta,
+        a,
+        filler(bs * t * n, 14),
+        filler(bs * t * n, 15),
+        filler(e, 16),
+    ]
+}
+
+#[test]
+fn selective_scan_values_and_all_gradients_equal_the_cpu_kernels() {
+    let (bs, t, e, n) = (2, 9, 12, 5);
+    let x = scan_inputs(bs, t, e, n);
+    let (wy, wh) = (filler(bs * t * e, 17), filler(bs * e * n, 18));
+    let run = |dev: &Device| {
+        let flat = |i: usize| Tensor::<1>::from_floats(x[i].as_slice(), dev);
+        let three = |i: usize, s: [usize; 3]| flat(i).reshape(s).require_grad();
+        let u = three(0, [bs, t, e]);
+        let delta = three(1, [bs, t, e]);
+        let a = flat(2).reshape([e, n]).require_grad();
+        let b = three(3, [bs, t, n]);
+        let c = three(4, [bs, t, n]);
+        let d = flat(5).require_grad();
+        let y = scan::selective_scan(
+            u.clone(),
+            delta.clone(),
+            a.clone(),
+            b.clone(),
+            c.clone(),
+            d.clone(),
+        );
+        let h = scan::selective_scan_final_state(u.clone(), delta.clone(), a.clone(), b.clone());
+        let weights = |v: &[f32], s: [usize; 3]| Tensor::<1>::from_floats(v, dev).reshape(s);
+        let loss = (y.clone() * weights(&wy, [bs, t, e])).sum()
+            + (h.clone() * weights(&wh, [bs, e, n])).sum();
+        let g = loss.backward();
+        let grads = vec![
+            host(u.grad(&g).unwrap()),
+            host(delta.grad(&g).unwrap()),
+            host(a.grad(&g).unwrap()),
+            host(b.grad(&g).unwrap()),
+            host(c.grad(&g).unwrap()),
+            host(d.grad(&g).unwrap()),
+        ];
+        (host(y), host(h), grads)
+    };
+    let (y_cpu, h_cpu, g_cpu) = run(&cpu().autodiff());
+    let (y_gpu, h_gpu, g_gpu) = run(&gpu().autodiff());
+    close("scan y", &y_gpu, &y_cpu, TOL);
+    close("scan final state", &h_gpu, &h_cpu, TOL);
+    for (name, (g, w)) in ["u", "delta", "a", "b", "c", "d"]
+        .iter()
+        .zip(g_gpu.iter().zip(&g_cpu))
+    {
+        close(&format!("d loss / d {name}"), g, w, TOL);
+    }
+}
+
+/// A tiny DUET: COSMO's tiny widths with DUET's structure.
+fn tiny_duet() -> NavModelConfig {
+    let duet = NavModelConfig::duet();
+    NavModelConfig {
+        node_pre_ln: duet.node_pre_ln,
+        node_final_ln: duet.node_final_ln,
+        ghost: duet.ghost,
+        global_stages: duet.global_stages,
+        local_stages: duet.local_stages,
+        ..NavModelConfig::tiny()
+    }
+}
+
+/// Every output of the two-step toy episode: the text encoding and each
+/// step's fused, global and local scores, local tokens and object scores.
+fn episode_outputs(model: &NavModel, cfg: &NavModelConfig, dev: &Device) -> Vec<Vec<f32>> {
+    let (text, steps) = probe::toy_episode(cfg, 7, 6, 2, 3);
+    let mut st = model.begin_episode(&text, dev).unwrap();
+    let mut out = vec![host(st.text.clone())];
+    for (pano, map) in &steps {
+        let o = model.step(&mut st, pano, map).unwrap();
+        out.extend([
+            host(o.fused),
+            host(o.global),
+            host(o.local),
+            host(o.local_tokens),
+        ]);
+        out.extend(o.objects.map(host));
+    }
+    out
+}
+
+/// Each parameter's gradient, in visiting order.
+fn param_grads(model: &NavModel, grads: &burn::tensor::Gradients) -> Vec<Vec<f32>> {
+    struct V<'a>(&'a burn::tensor::Gradients, Vec<Vec<f32>>);
+    impl ModuleVisitor for V<'_> {
+        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+            self.1.extend(p.val().grad(self.0).map(host));
+        }
+    }
+    let mut v = V(grads, Vec::new());
+    model.visit(&mut v);
+    v.1
+}
+
+#[test]
+fn whole_model_outputs_and_gradients_equal_the_cpus() {
+    for (name, cfg) in [("cosmo", NavModelConfig::tiny()), ("duet", tiny_duet())] {
+        let tracked = cfg.init(&cpu().autodiff());
+        let model = tracked.valid();
+        let on_cpu = episode_outputs(&model, &cfg, &cpu());
+        let on_gpu = episode_outputs(&model.clone().to_device(&gpu()), &cfg, &gpu());
+        assert_eq!(on_cpu.len(), on_gpu.len());
+        for (i, (g, c)) in on_gpu.iter().zip(&on_cpu).enumerate() {
+            close(&format!("{name} output {i}"), g, c, TOL);
+        }
+        // A teacher-forced batch-2 episode: loss and every gradient.
+        let ep = bench::train_episode(&cfg, 2);
+        let grads = |dev: &Device| {
+            let m = tracked.clone().fork(dev);
+            let loss = bench::episode_loss(&m, &ep, dev);
+            let value = host(loss.clone());
+            let g = loss.backward();
+            (value, param_grads(&m, &g))
+        };
+        let (l_cpu, g_cpu) = grads(&cpu().autodiff());
+        let (l_gpu, g_gpu) = grads(&gpu().autodiff());
+        close(&format!("{name} loss"), &l_gpu, &l_cpu, TOL);
+        assert_eq!(
+            g_cpu.len(),
+            g_gpu.len(),
+            "{name}: the same parameters have gradients"
+        );
+        assert!(!g_cpu.is_empty());
+        for (i, (g, c)) in g_gpu.iter().zip(&g_cpu).enumerate() {
+            close(&format!("{name} gradient of parameter {i}"), g, c, TOL);
+        }
+    }
+}
+
+fn run_config(out: &Path, device: DeviceSpec) -> RunConfig {
+    let text = format!(
+        r#"
+[run]
+out_dir = "{}"
+seed = 5
+device = "{device}"
+[data]
+max_instr_len = 24
+[data.synth]
+seed = 3
+houses = 4
+feature_dim = 8
+logit_dim = 0
+train_paths = 4
+val_seen_paths = 1
+unseen_paths = 2
+instructions_per_path = 1
+[model]
+preset = "tiny"
+feat_dim = 8
+max_positions = 32
+max_steps = 12
+[pretrain]
+steps = 2
+batch = 2
+log_every = 1
+mrc = 0.0
+optim = {{ lr = 1e-3, warmup = 1, weight_decay = 0.01, grad_clip = 1.0 }}
+[finetune]
+steps = 4
+batch = 2
+log_every = 1
+checkpoint_every = 2
+eval_every = 2
+eval_splits = ["val_unseen"]
+optim = {{ lr = 1e-3, warmup = 1, weight_decay = 0.01, grad_clip = 1.0 }}
+"#,
+        out.display()
+    );
+    RunConfig::from_toml_str(&text, "gpu.toml").unwrap()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("cosmo_gpu_{name}_{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    d
+}
+
+/// (phase, step, loss) of every logged training step.
+fn losses(dir: &Path) -> Vec<(String, u64, f64)> {
+    JsonlLog::read(&dir.join("log.jsonl"))
+        .iter()
+        .filter(|r| r.get("loss").is_some())
+        .map(|r| {
+            (
+                r["phase"].as_str().unwrap().to_string(),
+                r["step"].as_u64().unwrap(),
+                r["loss"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+fn assert_same_eval(what: &str, a: &EvalResult, b: &EvalResult) {
+    assert_eq!(
+        a.predictions, b.predictions,
+        "{what}: the same trajectories"
+    );
+    let (x, y) = (&a.means, &b.means);
+    assert_eq!((x.sr, x.spl, x.osr), (y.sr, y.spl, y.osr), "{what}");
+    assert!(
+        (x.ne - y.ne).abs() < 1e-9,
+        "{what}: NE {} vs {}",
+        x.ne,
+        y.ne
+    );
+}
+
+/// Model init draws from burn's process-wide RNG (on the CPU for every
+/// device): the training test runs alone.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+#[test]
+fn training_on_the_gpu_gives_the_cpu_losses_and_checkpoints_cross_devices() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (dc, dg) = (tmp("cpu"), tmp("gpu"));
+    let opts = RunOptions {
+        quiet: true,
+        no_checkpoints: false,
+        ..RunOptions::scratch()
+    };
+    let mut outcomes = Vec::new();
+    for (dir, spec) in [(&dc, DeviceSpec::Cpu), (&dg, gpu_spec())] {
+        let (cfg, data) = prepare(&run_config(dir, spec)).unwrap();
+        let out = train(&cfg, &data, &opts).unwrap();
+        outcomes.push((cfg, data, out));
+    }
+    let (lc, lg) = (losses(&dc), losses(&dg));
+    assert_eq!(lc.len(), 6, "2 pretraining and 4 fine-tuning steps: {lc:?}");
+    for ((pc, sc, c), (pg, sg, g)) in lc.iter().zip(&lg) {
+        assert_eq!((pc, sc), (pg, sg));
+        assert!(
+            (c - g).abs() <= 1e-3 * c.abs().max(1.0),
+            "{pc} step {sc}: loss {g} on the GPU, {c} on the CPU"
+        );
+    }
+    assert_eq!(lc.len(), lg.len());
+
+    // The GPU run's checkpoint scores the same on either device, and the
+    // CPU run's the same on the GPU; both end where the runs' own final
+    // validations did.
+    let (cfg_gpu, _, out_gpu) = outcomes.pop().unwrap();
+    let (cfg_cpu, data, out_cpu) = outcomes.pop().unwrap();
+    for (what, dir, own) in [("GPU run", &dg, &out_gpu), ("CPU run", &dc, &out_cpu)] {
+        let base = dir.join("last");
+        let here = eval_checkpoint(&cfg_cpu, &data, &base, "val_unseen").unwrap();
+        let there = eval_checkpoint(&cfg_gpu, &data, &base, "val_unseen").unwrap();
+        assert_same_eval(&format!("{what}'s last on both devices"), &here, &there);
+        assert_same_eval(
+            &format!("{what}'s last and its final validation"),
+            &here,
+            &own.evals[0],
+        );
+        assert_eq!(here.episodes, 2);
+    }
+    // Weights loaded on the GPU are the file's, exactly.
+    let weights = |dev: &Device| {
+        struct All(Vec<f32>);
+        impl ModuleVisitor for All {
+            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+                self.0.extend(host(p.val()));
+            }
+        }
+        let mut all = All(Vec::new());
+        checkpoint::load_nav(&dg.join("last"), None, dev)
+            .unwrap()
+            .visit(&mut all);
+        all.0
+    };
+    assert_eq!(weights(&cpu()), weights(&gpu()));
+    std::fs::remove_dir_all(&dc).ok();
+    std::fs::remove_dir_all(&dg).ok();
+}
