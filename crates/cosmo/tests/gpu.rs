@@ -32,6 +32,15 @@ use common::max_abs_diff;
 
 const TOL: f32 = 1e-4;
 
+/// Model and layer init draw from burn's process-wide RNG (on the CPU for
+/// every device): the tests that init hold this, so that no test's draws
+/// land between the training test's seed and its draws.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn alone() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn gpu_spec() -> DeviceSpec {
     let s = std::env::var("COSMO_TEST_DEVICE").unwrap_or_else(|_| "vulkan:cpu".into());
     s.parse()
@@ -125,6 +134,7 @@ fn masked_softmax_equals_the_cpu_kernel() {
 
 #[test]
 fn layer_norm_and_linear_equal_the_cpu_kernels() {
+    let _one = alone();
     let (d, n) = (37, 23);
     let mut ln = LayerNormConfig::new(d).init(&cpu());
     ln.gamma = Param::from_tensor(
@@ -276,6 +286,7 @@ fn param_grads(model: &NavModel, grads: &burn::tensor::Gradients) -> Vec<Vec<f32
 
 #[test]
 fn whole_model_outputs_and_gradients_equal_the_cpus() {
+    let _one = alone();
     for (name, cfg) in [("cosmo", NavModelConfig::tiny()), ("duet", tiny_duet())] {
         let tracked = cfg.init(&cpu().autodiff());
         let model = tracked.valid();
@@ -388,13 +399,9 @@ fn assert_same_eval(what: &str, a: &EvalResult, b: &EvalResult) {
     );
 }
 
-/// Model init draws from burn's process-wide RNG (on the CPU for every
-/// device): the training test runs alone.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 #[test]
 fn training_on_the_gpu_gives_the_cpu_losses_and_checkpoints_cross_devices() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = alone();
     let (dc, dg) = (tmp("cpu"), tmp("gpu"));
     let opts = RunOptions {
         quiet: true,
