@@ -17,18 +17,18 @@ use std::path::{Path, PathBuf};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::nn::{LayerNormConfig, LinearConfig};
 use burn::prelude::*;
+use cosmo::bench::{self, filler};
 use cosmo::config::NavModelConfig;
 use cosmo::device::{cpu, DeviceSpec};
 use cosmo::model::NavModel;
-use cosmo::train::checkpoint;
 use cosmo::train::evaluate::EvalResult;
 use cosmo::train::log::JsonlLog;
 use cosmo::train::run::{eval_checkpoint, prepare, train, RunOptions};
 use cosmo::train::runconfig::RunConfig;
-use cosmo::{bench, fused, probe, scan};
+use cosmo::{fused, probe, scan};
 
 mod common;
-use common::max_abs_diff;
+use common::{checkpoint_weights, max_abs_diff};
 
 const TOL: f32 = 1e-4;
 
@@ -55,11 +55,6 @@ fn gpu() -> Device {
 
 fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().iter::<f32>().collect()
-}
-
-/// Deterministic values in [-1, 1).
-fn filler(n: usize, seed: u64) -> Vec<f32> {
-    bench::filler(n, seed)
 }
 
 fn close(what: &str, got: &[f32], want: &[f32], tol: f32) {
@@ -443,20 +438,11 @@ fn training_on_the_gpu_gives_the_cpu_losses_and_checkpoints_cross_devices() {
         assert_eq!(here.episodes, 2);
     }
     // Weights loaded on the GPU are the file's, exactly.
-    let weights = |dev: &Device| {
-        struct All(Vec<f32>);
-        impl ModuleVisitor for All {
-            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-                self.0.extend(host(p.val()));
-            }
-        }
-        let mut all = All(Vec::new());
-        checkpoint::load_nav(&dg.join("last"), None, dev)
-            .unwrap()
-            .visit(&mut all);
-        all.0
-    };
-    assert_eq!(weights(&cpu()), weights(&gpu()));
+    let last = dg.join("last");
+    assert_eq!(
+        checkpoint_weights(&last, &cpu()),
+        checkpoint_weights(&last, &gpu())
+    );
     std::fs::remove_dir_all(&dc).ok();
     std::fs::remove_dir_all(&dg).ok();
 }

@@ -10,7 +10,7 @@ use cosmo::train::run::{prepare, train, RunOptions};
 use cosmo::train::runconfig::RunConfig;
 
 mod common;
-use common::max_abs_diff;
+use common::{checkpoint_weights, max_abs_diff};
 
 fn config(out: &Path) -> RunConfig {
     let text = format!(
@@ -71,28 +71,6 @@ fn finetune_losses(dir: &Path) -> Vec<(u64, f64)> {
         .collect()
 }
 
-/// Every float parameter of a checkpoint's model, in visiting order.
-fn weights(base: &Path, device: &cosmo::burn::prelude::Device) -> Vec<f32> {
-    use cosmo::burn::module::{Module, ModuleVisitor, Param};
-    use cosmo::burn::prelude::*;
-    struct All(Vec<f32>);
-    impl ModuleVisitor for All {
-        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            self.0.extend(
-                p.val()
-                    .into_data()
-                    .convert::<f32>()
-                    .as_slice::<f32>()
-                    .unwrap(),
-            );
-        }
-    }
-    let m = checkpoint::load_nav(base, None, device).unwrap();
-    let mut v = All(Vec::new());
-    m.visit(&mut v);
-    v.0
-}
-
 fn opts(resume: bool, stop_after: Option<u64>) -> RunOptions {
     RunOptions {
         resume,
@@ -137,8 +115,8 @@ fn killed_and_resumed_run_matches_uninterrupted_run() {
     // The safetensors bytes may differ in metadata; the weights may not.
     let device = cosmo::burn::prelude::Device::default();
     let (wa, wb) = (
-        weights(&a.join("last"), &device),
-        weights(&b.join("last"), &device),
+        checkpoint_weights(&a.join("last"), &device),
+        checkpoint_weights(&b.join("last"), &device),
     );
     let worst = max_abs_diff(&wa, &wb);
     assert!(worst <= 1e-6, "final weights differ by up to {worst}");

@@ -19,6 +19,31 @@ pub fn test_device() -> cosmo::burn::prelude::Device {
         .unwrap_or_else(|e| panic!("COSMO_TEST_DEVICE: {e}"))
 }
 
+/// Every float parameter of a checkpoint's model, in visiting order.
+pub fn checkpoint_weights(
+    base: &std::path::Path,
+    device: &cosmo::burn::prelude::Device,
+) -> Vec<f32> {
+    use cosmo::burn::module::{Module, ModuleVisitor, Param};
+    use cosmo::burn::prelude::*;
+    struct All(Vec<f32>);
+    impl ModuleVisitor for All {
+        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+            self.0.extend(
+                p.val()
+                    .into_data()
+                    .convert::<f32>()
+                    .as_slice::<f32>()
+                    .unwrap(),
+            );
+        }
+    }
+    let m = cosmo::train::checkpoint::load_nav(base, None, device).unwrap();
+    let mut v = All(Vec::new());
+    m.visit(&mut v);
+    v.0
+}
+
 /// max |a - b| over equal-length slices (0 if empty), or NaN if any
 /// difference is NaN: a fold with `f32::max` skips NaN, so a NaN output
 /// would pass every tolerance.
