@@ -16,11 +16,11 @@ use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::activation;
 use serde::Serialize;
 use serde_json::{json, Value};
+use vln::batch::{MapBatch, NodeKind, PanoBatch, TextBatch};
 
 use crate::branch::StageText;
 use crate::config::NavModelConfig;
 use crate::error::CosmoError;
-use crate::inputs::{MapBatch, NodeKind, PanoBatch, TextBatch};
 use crate::model::{EpisodeState, NavModel};
 use crate::probe::{probe_step, probe_text, PROBE_VISITED};
 

@@ -6,6 +6,7 @@ use std::path::Path;
 
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use vln::batch::PanoOrder;
 
 use crate::blocks::ssm::SsmConfig;
 use crate::branch::{BranchConfig, Stage};
@@ -53,6 +54,9 @@ pub struct NavModelConfig {
     pub ln_eps: f64,
     /// REVERIE object-grounding head.
     pub og_head: bool,
+    /// The order of the panorama's view tokens (`views` unless set).
+    #[serde(default, skip_serializing_if = "PanoOrder::is_views")]
+    pub pano_order: PanoOrder,
 }
 
 impl NavModelConfig {
@@ -86,6 +90,7 @@ impl NavModelConfig {
             dropout: 0.1,
             ln_eps: 1e-12,
             og_head: false,
+            pano_order: PanoOrder::Views,
         }
     }
 

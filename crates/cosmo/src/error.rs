@@ -22,6 +22,15 @@ pub enum CosmoError {
     Input { field: &'static str, detail: String },
 }
 
+impl From<vln::batch::InputError> for CosmoError {
+    fn from(e: vln::batch::InputError) -> Self {
+        CosmoError::Input {
+            field: e.field,
+            detail: e.detail,
+        }
+    }
+}
+
 impl CosmoError {
     /// Names `path` in a run-config error raised without the file at hand.
     pub fn in_file(self, path: &std::path::Path) -> Self {

@@ -4,7 +4,7 @@
 //! Where to start: [`config::NavModelConfig`] (presets `cosmo`, `duet`,
 //! `tiny`) builds a [`model::NavModel`], which encodes an episode's text once
 //! ([`model::NavModel::begin_episode`]) and then scores the map's tokens at
-//! every step ([`model::NavModel::step`]); [`inputs`] holds the batches it
+//! every step ([`model::NavModel::step`]); [`vln::batch`] builds the batches it
 //! reads, [`probe`] its parameter and MAC figures, and [`train`] the whole
 //! training and evaluation job on the `vln` environment.
 //!
@@ -45,7 +45,6 @@ pub mod embed;
 pub mod error;
 pub mod fused;
 pub mod heads;
-pub mod inputs;
 pub mod layout;
 pub mod model;
 pub mod node;

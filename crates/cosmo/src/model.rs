@@ -8,6 +8,7 @@ use burn::module::Module;
 use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation;
+use vln::batch::{MapBatch, NodeKind, PanoBatch, PanoOrder, TextBatch};
 
 use crate::blocks::attention::{additive_mask, layer_norm};
 use crate::branch::{Branch, StageText, TextContext};
@@ -15,7 +16,6 @@ use crate::config::{GhostMode, NavModelConfig};
 use crate::embed::{ViewEmbedding, ViewEmbeddingConfig};
 use crate::error::CosmoError;
 use crate::heads::{fuse, ScoreHead, ScoreHeadConfig};
-use crate::inputs::{MapBatch, NodeKind, PanoBatch, TextBatch};
 use crate::node::{NodeEncoder, NodeEncoderConfig};
 use crate::ops::{self, MASKED};
 use crate::par::Par;
@@ -40,6 +40,9 @@ pub struct NavModel {
     pub fuse_head: ScoreHead,
     pub og_head: Option<ScoreHead>,
     pub ghost_encode: bool,
+    /// The token order its panoramas are built in ([`vln::batch::step_inputs`]).
+    #[module(skip)]
+    pub pano_order: PanoOrder,
 }
 
 impl NavModelConfig {
@@ -86,6 +89,7 @@ impl NavModelConfig {
             fuse_head: head(2 * d),
             og_head: self.og_head.then(|| head(d)),
             ghost_encode: self.ghost == GhostMode::Encode,
+            pano_order: self.pano_order,
         }
     }
 }

@@ -11,11 +11,11 @@ use std::collections::BTreeMap;
 use burn::module::Module;
 use burn::prelude::*;
 use serde::Serialize;
+use vln::batch::{MapBatch, NodeKind, PanoBatch, TextBatch};
 
 use crate::config::NavModelConfig;
 use crate::cost::{self, MacReport};
 use crate::heads::ScoreHeadConfig;
-use crate::inputs::{MapBatch, NodeKind, PanoBatch, TextBatch};
 use crate::model::{EpisodeState, NavModel};
 
 pub const PROBE_TEXT_TOKENS: usize = 40;

@@ -9,8 +9,8 @@ use burn::module::Module;
 use burn::prelude::*;
 use cosmo::bench::{self, TRAIN_STEPS};
 use cosmo::config::NavModelConfig;
-use cosmo::inputs::NodeKind;
 use cosmo::ops::MASKED;
+use vln::batch::NodeKind;
 
 /// Tiny widths, but room for the probe's 40 tokens.
 fn cfg() -> NavModelConfig {

@@ -7,6 +7,8 @@ use burn::prelude::*;
 use cosmo::branch::Stage;
 use cosmo::config::NavModelConfig;
 use cosmo::probe::toy_episode;
+use cosmo::train::experiment::Experiment;
+use vln::batch::PanoOrder;
 
 fn configs() -> Vec<PathBuf> {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs");
@@ -194,6 +196,28 @@ fn heads_must_divide_hidden() {
 }
 
 #[test]
+fn the_pano_order_is_a_model_key_left_out_when_default() {
+    let cfg = NavModelConfig::from_toml_str("pano_order = \"candidates_first\"", "m.toml").unwrap();
+    assert_eq!(cfg.pano_order, PanoOrder::CandidatesFirst);
+    assert!(toml::to_string(&cfg)
+        .unwrap()
+        .contains("pano_order = \"candidates_first\""));
+    assert_eq!(
+        cfg.init(&Device::flex()).pano_order,
+        PanoOrder::CandidatesFirst
+    );
+    // Configs written before the key existed read, and are written, unchanged.
+    let views = NavModelConfig::cosmo();
+    assert_eq!(views.pano_order, PanoOrder::Views);
+    assert!(!toml::to_string(&views).unwrap().contains("pano_order"));
+    let e = model_err("pano_order = \"random\"");
+    assert!(
+        e.starts_with("m.toml: key `model.pano_order`: unknown variant `random`, expected `views` or `candidates_first`"),
+        "{e}"
+    );
+}
+
+#[test]
 fn values_of_the_wrong_type_name_their_key() {
     assert_eq!(
         model_err("heads = -1"),
@@ -223,4 +247,42 @@ fn unknown_model_keys_are_refused_wherever_they_stand() {
         model_err("hidden = 64\n[model]\nheads = 4"),
         "m.toml: key `hidden`: unknown key: this file keeps its model keys in [model], so nothing may stand beside it"
     );
+}
+
+#[test]
+fn every_experiment_file_reads_and_its_variants_differ() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../experiments");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 6, "{files:?}");
+    for f in &files {
+        let exp = Experiment::from_file(f).unwrap_or_else(|e| panic!("{e}"));
+        assert!(
+            exp.seeds.len() >= 3,
+            "{}: three seeds at least",
+            f.display()
+        );
+        for (i, a) in exp.variants.iter().enumerate() {
+            for b in &exp.variants[i + 1..] {
+                assert!(
+                    a.config != b.config,
+                    "{}: variants `{}` and `{}` train the same preset",
+                    f.display(),
+                    a.name,
+                    b.name
+                );
+            }
+        }
+    }
+    let order = Experiment::from_file(&dir.join("pano_order.toml")).unwrap();
+    let orders: Vec<PanoOrder> = order
+        .variants
+        .iter()
+        .map(|v| v.config.model.pano_order)
+        .collect();
+    assert_eq!(orders, [PanoOrder::Views, PanoOrder::CandidatesFirst]);
 }

@@ -10,10 +10,10 @@ use burn::prelude::*;
 use burn::tensor::{activation, Distribution};
 use cosmo::blocks::ssm::SsmConfig;
 use cosmo::config::NavModelConfig;
-use cosmo::inputs::{MapBatch, PanoBatch, TextBatch};
 use cosmo::node::NodeEncoderConfig;
 use cosmo::probe::toy_episode;
 use cosmo::text::TextEncoderConfig;
+use vln::batch::{MapBatch, PanoBatch, TextBatch};
 
 mod common;
 use common::max_abs_diff;
@@ -255,7 +255,7 @@ fn branches_and_whole_step_ignore_padding() {
         }
         let mut m = MapBatch::concat(&[m1.clone(), m2.clone()]).padded_to(8);
         for (i, k) in m.kinds.clone().iter().enumerate() {
-            if *k == cosmo::inputs::NodeKind::Pad {
+            if *k == vln::batch::NodeKind::Pad {
                 m.pos[i * 7] = 7.0;
                 m.step_ids[i] = 3;
             }

@@ -6,10 +6,10 @@ use burn::prelude::*;
 use cosmo::bench;
 use cosmo::branch::{Stage, StageText};
 use cosmo::config::{GhostMode, NavModelConfig};
-use cosmo::inputs::TextBatch;
 use cosmo::model::{EpisodeState, NavModel};
 use cosmo::par::Par;
 use cosmo::probe::toy_episode;
+use vln::batch::TextBatch;
 
 mod common;
 use common::max_abs_diff;

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 mod common;
 use common::Tmp;
 
-use cosmo::train::adapter::step_inputs_objects;
+use cosmo::train::adapter::step_inputs;
 use cosmo::train::data::NavData;
 use cosmo::train::reverie::finetune_draw;
 use cosmo::train::run::{eval_checkpoint, prepare, train, RunOptions};
@@ -110,8 +110,9 @@ fn object_tokens_follow_the_views() {
     };
     let env = NavEnv::new(&data.conn, vec![spec(a, 0.7), spec(b, 2.0)]).unwrap();
     let obs = env.observe();
-    let visits = vec![Default::default(); 2];
-    let (pano, _, objs) = step_inputs_objects(&data, &obs, &visits, 19).unwrap();
+    let mut memory = vec![Default::default(); 2];
+    let (inputs, objs) = step_inputs(&data, Default::default(), &obs, &mut memory, 1, 19).unwrap();
+    let pano = inputs.pano;
     let (n, f) = (counts[a], data.feat_dim);
     let v = NUM_VIEWS + n;
     assert_eq!(pano.tokens, v);
@@ -151,7 +152,16 @@ fn object_tokens_follow_the_views() {
     // R2R data: no object tokens.
     let r2r = NavData::from_synth(&w, &t.0.join("r2r"), 40).unwrap();
     let env = NavEnv::new(&r2r.conn, vec![spec(a, 0.7)]).unwrap();
-    let (pano, _, objs) = step_inputs_objects(&r2r, &env.observe(), &visits[..1], 19).unwrap();
+    let (inputs, objs) = step_inputs(
+        &r2r,
+        Default::default(),
+        &env.observe(),
+        &mut memory[..1],
+        1,
+        19,
+    )
+    .unwrap();
+    let pano = inputs.pano;
     assert_eq!(pano.tokens, NUM_VIEWS);
     assert!(objs[0].is_none());
 }

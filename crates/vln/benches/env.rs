@@ -1,12 +1,15 @@
 //! Navigation-core benchmark on the real data (COSMO_DATA, default
 //! ../shared/data from the workspace root): candidates for every viewpoint
 //! of the 90 scans, scoring the 2,349 R2R val_unseen shortest-agent
-//! predictions, and environment steps for a batch of 64 agents.
+//! predictions, environment steps for a batch of 64 agents, and building a
+//! batch of 8 agents' step inputs with 768-d features (`vln::batch`, what
+//! a training or evaluation step pays on the host before the network).
 //! Single-threaded; medians over repeats. Run: `cargo bench -p vln --bench env`.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use vln::batch::{step_inputs, EpisodeMemory, PanoOrder, PanoRow};
 use vln::env::{EpisodeSpec, NavEnv};
 use vln::expert::Action;
 use vln::geometry::compute_candidates;
@@ -159,6 +162,42 @@ fn main() {
             dt.as_secs_f64() * 1e3,
             dt.as_secs_f64() * 1e6 / steps as f64,
             64.0 * steps as f64 / dt.as_secs_f64()
+        );
+    }
+
+    // Step inputs for 8 expert agents, 768-d features from a pool of
+    // distinct buffers (as a feature cache hands out).
+    let pool: Vec<Vec<f32>> = (0..64)
+        .map(|k| (0..36 * 768).map(|i| ((i * 31 + k) % 97) as f32).collect())
+        .collect();
+    for order in [PanoOrder::Views, PanoOrder::CandidatesFirst] {
+        let (dt, steps) = median(
+            || {
+                let mut env = NavEnv::new(&conn, specs[..8].to_vec()).unwrap();
+                let mut memory = vec![EpisodeMemory::default(); 8];
+                let mut steps = 0;
+                while !env.all_done() {
+                    let obs = env.observe();
+                    let rows: Vec<PanoRow<'_>> = (0..8)
+                        .map(|r| PanoRow {
+                            views: &pool[(r * 7 + steps) % 64],
+                            objects: None,
+                        })
+                        .collect();
+                    let inputs =
+                        step_inputs(order, &obs, &rows, 768, &mut memory, steps + 1, 99).unwrap();
+                    std::hint::black_box(inputs);
+                    drop(obs);
+                    env.step(&env.expert_actions()).unwrap();
+                    steps += 1;
+                }
+                steps
+            },
+            11,
+        );
+        println!(
+            "step inputs, batch of 8 expert agents, 768-d features, {order:?} order: {:.1} us per batch step (incl. env observe + step); median of 11",
+            dt.as_secs_f64() * 1e6 / steps as f64
         );
     }
 }

@@ -49,7 +49,6 @@ pub mod expert;
 pub mod features;
 pub mod geometry;
 pub mod graph;
-pub mod loader;
 pub mod mattersim;
 pub mod metrics;
 pub mod preds;

@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use vln::annotations::{annotation_file, instr_items, load_episodes, Task as AnnTask};
+use vln::batch::VpObjects;
 use vln::env::EpisodeSpec;
 use vln::features::{
     ObjectFeatureStore, ObjectFeatures, ViewFeatureStore, ViewFeatures, FEAT_DIM, LOGIT_DIM,
@@ -119,42 +120,23 @@ pub struct ObjTarget {
     pub goals: Vec<usize>,
 }
 
-/// One viewpoint's objects, in the order they become pano tokens.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct VpObjects {
-    /// n x feat_dim (logits stripped, columns cut as the views').
-    pub feats: Vec<f32>,
-    /// Absolute heading and elevation (radians) of each object's centre.
-    pub directions: Vec<[f32; 2]>,
-    /// Width and height in pixels of each object's box.
-    pub sizes: Vec<[f32; 2]>,
-    pub obj_ids: Vec<String>,
-}
-
-impl VpObjects {
-    pub fn len(&self) -> usize {
-        self.obj_ids.len()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.obj_ids.is_empty()
-    }
-    /// Cuts a stored viewpoint's rows to the first `dim` feature columns.
-    pub fn from_store(o: &ObjectFeatures, dim: usize) -> Self {
-        let width = if o.is_empty() {
-            dim
-        } else {
-            o.feats.len() / o.len()
-        };
-        VpObjects {
-            feats: o
-                .feats
-                .chunks_exact(width.max(1))
-                .flat_map(|r| r[..dim.min(r.len())].iter().copied())
-                .collect(),
-            directions: o.directions.clone(),
-            sizes: o.sizes.clone(),
-            obj_ids: o.obj_ids.clone(),
-        }
+/// Cuts a stored viewpoint's objects to the first `dim` feature columns
+/// (logits stripped, as the views').
+pub fn objects_from_store(o: &ObjectFeatures, dim: usize) -> VpObjects {
+    let width = if o.is_empty() {
+        dim
+    } else {
+        o.feats.len() / o.len()
+    };
+    VpObjects {
+        feats: o
+            .feats
+            .chunks_exact(width.max(1))
+            .flat_map(|r| r[..dim.min(r.len())].iter().copied())
+            .collect(),
+        directions: o.directions.clone(),
+        sizes: o.sizes.clone(),
+        obj_ids: o.obj_ids.clone(),
     }
 }
 
@@ -590,7 +572,7 @@ impl NavData {
                     return Ok(Some(Arc::new(VpObjects::default())));
                 }
                 let o = store.get(scan, g.id(vp)).map_err(|e| load(e.to_string()))?;
-                Ok(Some(Arc::new(VpObjects::from_store(&o, *dim))))
+                Ok(Some(Arc::new(objects_from_store(&o, *dim))))
             }
         }
     }

@@ -12,6 +12,7 @@ use burn::nn::Linear;
 use burn::prelude::*;
 use burn::tensor::activation::{log_softmax, softmax};
 
+use vln::batch::{text_batch, EpisodeMemory};
 use vln::env::{EpisodeSpec, NavEnv};
 use vln::geometry::NUM_VIEWS;
 
@@ -19,7 +20,7 @@ use crate::error::{CosmoError, RUN_CONFIG};
 use crate::model::NavModel;
 use crate::ops;
 
-use super::adapter::{step_inputs, text_batch, VisitSteps};
+use super::adapter::step_inputs;
 use super::data::{vln_err, NavData, NavItem};
 use super::rng::Rng;
 
@@ -77,26 +78,20 @@ pub fn mrc_loss(
         })
         .collect();
     let env = NavEnv::new(&data.conn, specs).map_err(vln_err)?;
-    let visits: Vec<VisitSteps> = env
-        .episodes()
-        .iter()
-        .map(|e| {
-            let mut v = VisitSteps::default();
-            v.mark(e.map().current(), 1);
-            v
-        })
-        .collect();
+    let mut memory = vec![EpisodeMemory::default(); env.len()];
     let max_step_id = nav.step_embedding.weight.dims()[0] - 1;
     let obs = env.observe();
-    let (mut pano, map) = step_inputs(data, &obs, &visits, max_step_id)?;
+    let (inputs, _) = step_inputs(data, nav.pano_order, &obs, &mut memory, 1, max_step_id)?;
+    let (mut pano, map) = (inputs.pano, inputs.map);
     let (b, v, f) = (pano.batch, pano.tokens, pano.feat_dim);
     let mut rows = Vec::new();
     let mut targets = Vec::new();
     for (r, o) in obs.iter().enumerate() {
         let logits = data.view_logits(o.graph.scan(), o.vp)?;
         for view in draw_masked_views(rng) {
-            pano.feats[(r * v + view) * f..(r * v + view + 1) * f].fill(0.0);
-            rows.push((r * (v + 1) + 1 + view) as i64);
+            let t = inputs.view_token[r][view] as usize;
+            pano.feats[(r * v + t) * f..(r * v + t + 1) * f].fill(0.0);
+            rows.push((r * (v + 1) + 1 + t) as i64);
             targets.extend_from_slice(&logits[view * classes..(view + 1) * classes]);
         }
     }

@@ -9,12 +9,12 @@ use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
+use vln::batch::text_batch;
 
 use crate::error::CosmoError;
 use crate::model::NavModel;
 use crate::ops;
 
-use super::adapter::text_batch;
 use super::data::{NavData, NavItem};
 use super::rng::Rng;
 use super::rollout::{rollout, rollout_og, Feedback, OgLoss};

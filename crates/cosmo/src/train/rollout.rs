@@ -10,17 +10,20 @@
 //! at a time, so a loop that steps its own environment (the Python
 //! `Agent`) decodes exactly as [`rollout`] does.
 
+use std::sync::Arc;
+
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
 
-use vln::env::NavEnv;
+use vln::batch::{text_batch, EpisodeMemory, StepInputs, VpObjects};
+use vln::env::{NavEnv, Observation};
 use vln::expert::Action;
 use vln::geometry::NUM_VIEWS;
 
 use crate::error::CosmoError;
 use crate::model::{EpisodeState, NavModel};
 
-use super::adapter::{step_inputs_objects, text_batch, VisitSteps};
+use super::adapter::step_inputs;
 use super::data::{vln_err, NavData, NavItem};
 use super::rng::Rng;
 
@@ -160,7 +163,7 @@ fn best_object(scores: &[f32], v: usize, r: usize, n: usize) -> Option<usize> {
 /// must be those whose instructions [`Greedy::begin`] encoded, in order.
 pub struct Greedy {
     state: EpisodeState,
-    visits: Vec<VisitSteps>,
+    memory: Vec<EpisodeMemory>,
     max_step_id: usize,
     max_actions: usize,
     /// Steps scored so far.
@@ -185,7 +188,7 @@ impl Greedy {
         let b = tokens.len();
         Ok(Greedy {
             state: model.begin_episode(&text_batch(tokens, data.specials.pad), device)?,
-            visits: vec![VisitSteps::default(); b],
+            memory: vec![EpisodeMemory::default(); b],
             max_step_id: model.step_embedding.weight.dims()[0] - 1,
             max_actions,
             steps: 0,
@@ -198,6 +201,24 @@ impl Greedy {
     /// Steps scored so far.
     pub fn steps(&self) -> usize {
         self.steps
+    }
+
+    /// The inputs of the next scored step (1-based `steps + 1`).
+    fn inputs(
+        &mut self,
+        model: &NavModel,
+        data: &NavData,
+        obs: &[Observation<'_>],
+    ) -> Result<(StepInputs, Vec<Option<Arc<VpObjects>>>), CosmoError> {
+        let step = self.steps + 1;
+        step_inputs(
+            data,
+            model.pano_order,
+            obs,
+            &mut self.memory,
+            step,
+            self.max_step_id,
+        )
     }
 
     /// Scores the current step of every episode of `env` and returns each
@@ -215,12 +236,9 @@ impl Greedy {
         }
         let active: Vec<bool> = env.episodes().iter().map(|e| !e.done()).collect();
         let nodes: Vec<usize> = env.episodes().iter().map(|e| e.map().current()).collect();
-        for (r, &node) in nodes.iter().enumerate() {
-            self.visits[r].mark(node, self.steps + 1);
-        }
         let obs = env.observe();
         let vps: Vec<usize> = obs.iter().map(|o| o.vp).collect();
-        let (pano, map, objects) = step_inputs_objects(data, &obs, &self.visits, self.max_step_id)?;
+        let (StepInputs { pano, map, .. }, objects) = self.inputs(model, data, &obs)?;
         let out = model.step(&mut self.state, &pano, &map)?;
         self.steps += 1;
         let g = map.tokens;
@@ -276,12 +294,8 @@ impl Greedy {
             .map(|(e, s)| s.is_some_and(|vp| vp != last_vp(e)))
             .collect();
         if unscored.contains(&true) {
-            for (r, e) in env.episodes().iter().enumerate() {
-                self.visits[r].mark(e.map().current(), self.steps + 1);
-            }
             let obs = env.observe();
-            let (pano, map, objects) =
-                step_inputs_objects(data, &obs, &self.visits, self.max_step_id)?;
+            let (StepInputs { pano, map, .. }, objects) = self.inputs(model, data, &obs)?;
             let out = model.step(&mut self.state, &pano, &map)?;
             let g = map.tokens;
             let scores = host(&out.fused);
@@ -353,7 +367,7 @@ pub fn rollout_og(
         });
     }
     let mut state = model.begin_episode(&text_batch(&tokens, data.specials.pad), device)?;
-    let mut visits = vec![VisitSteps::default(); b];
+    let mut memory = vec![EpisodeMemory::default(); b];
     let max_step_id = model.step_embedding.weight.dims()[0] - 1;
     let mut loss: Option<Tensor<1>> = None;
     let (mut decisions, mut agree) = (0, 0);
@@ -366,14 +380,18 @@ pub fn rollout_og(
             break;
         }
         let active: Vec<bool> = env.episodes().iter().map(|e| !e.done()).collect();
-        for (r, e) in env.episodes().iter().enumerate() {
-            visits[r].mark(e.map().current(), t + 1);
-        }
         let (pano, map, objects, vps) = {
             let obs = env.observe();
             let vps: Vec<usize> = obs.iter().map(|o| o.vp).collect();
-            let (p, m, o) = step_inputs_objects(data, &obs, &visits, max_step_id)?;
-            (p, m, o, vps)
+            let (inputs, o) = step_inputs(
+                data,
+                model.pano_order,
+                &obs,
+                &mut memory,
+                t + 1,
+                max_step_id,
+            )?;
+            (inputs.pano, inputs.map, o, vps)
         };
         let out = model.step(&mut state, &pano, &map)?;
         let g = map.tokens;

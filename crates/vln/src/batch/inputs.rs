@@ -4,7 +4,13 @@
 //!   masks say which are valid (true); padding values are ignored;
 //! - features follow DUET (DESIGN §5).
 
-use crate::error::CosmoError;
+/// A batch that breaks the conventions above: the field and what was wrong.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("model input `{field}`: {detail}")]
+pub struct InputError {
+    pub field: &'static str,
+    pub detail: String,
+}
 
 /// Instructions, `[CLS] wordpieces [SEP]` then padding, once per episode.
 #[derive(Clone, Debug, PartialEq)]
@@ -20,8 +26,8 @@ pub struct TextBatch {
 
 /// The current node's panorama for each episode.
 ///
-/// Tokens: the node's views in view-index order (token t = view t, so a view
-/// index is a token index), then its objects (REVERIE), then padding.
+/// Tokens: the node's 36 views in a [`super::PanoOrder`] (by default view-index
+/// order, token t = view t), then its objects (REVERIE), then padding.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PanoBatch {
     pub batch: usize,
@@ -81,8 +87,8 @@ pub struct MapBatch {
     /// map); -1 for stop and padding. Caches are keyed by (row, id).
     pub node_ids: Vec<i64>,
     /// [batch * G] for ghost tokens, every observation of the node: (id of the
-    /// visited node that saw it, index of the candidate view there pointing at
-    /// it); empty for other tokens. Those nodes must have been `Current` at an
+    /// visited node that saw it, the pano token there of the candidate view
+    /// pointing at it); empty for other tokens. Those nodes must have been `Current` at an
     /// earlier (or this) step of the episode.
     pub ghost_observers: Vec<Vec<(i64, usize)>>,
     /// [batch * G * 7] position feature relative to the current node:
@@ -97,9 +103,9 @@ pub struct MapBatch {
     pub dist: Vec<f32>,
 }
 
-fn check_len<T>(field: &'static str, v: &[T], want: usize) -> Result<(), CosmoError> {
+fn check_len<T>(field: &'static str, v: &[T], want: usize) -> Result<(), InputError> {
     if v.len() != want {
-        return Err(CosmoError::Input {
+        return Err(InputError {
             field,
             detail: format!("expected {want} values, got {}", v.len()),
         });
@@ -107,11 +113,11 @@ fn check_len<T>(field: &'static str, v: &[T], want: usize) -> Result<(), CosmoEr
     Ok(())
 }
 
-fn check_prefix(field: &'static str, mask: &[bool], row: usize) -> Result<(), CosmoError> {
+fn check_prefix(field: &'static str, mask: &[bool], row: usize) -> Result<(), InputError> {
     for (b, r) in mask.chunks(row.max(1)).enumerate() {
         let n = r.iter().take_while(|m| **m).count();
         if r[n..].iter().any(|m| *m) {
-            return Err(CosmoError::Input {
+            return Err(InputError {
                 field,
                 detail: format!("row {b}: valid tokens must come before padding"),
             });
@@ -121,7 +127,7 @@ fn check_prefix(field: &'static str, mask: &[bool], row: usize) -> Result<(), Co
 }
 
 impl TextBatch {
-    pub fn validate(&self) -> Result<(), CosmoError> {
+    pub fn validate(&self) -> Result<(), InputError> {
         check_len("text.ids", &self.ids, self.batch * self.len)?;
         check_len("text.mask", &self.mask, self.batch * self.len)?;
         check_prefix("text.mask", &self.mask, self.len)?;
@@ -130,7 +136,7 @@ impl TextBatch {
             .chunks(self.len.max(1))
             .any(|r| !r.first().copied().unwrap_or(false))
         {
-            return Err(CosmoError::Input {
+            return Err(InputError {
                 field: "text.mask",
                 detail: "every instruction needs at least one token".into(),
             });
@@ -140,7 +146,7 @@ impl TextBatch {
 }
 
 impl PanoBatch {
-    pub fn validate(&self) -> Result<(), CosmoError> {
+    pub fn validate(&self) -> Result<(), InputError> {
         let (b, v) = (self.batch, self.tokens);
         check_len("pano.feats", &self.feats, b * v * self.feat_dim)?;
         check_len("pano.loc", &self.loc, b * v * 7)?;
@@ -150,7 +156,7 @@ impl PanoBatch {
         check_len("pano.local_pos", &self.local_pos, b * (v + 1) * 14)?;
         check_prefix("pano.mask", &self.mask, v)?;
         if let Some(t) = self.nav_types.iter().find(|t| !(0..=2).contains(*t)) {
-            return Err(CosmoError::Input {
+            return Err(InputError {
                 field: "pano.nav_types",
                 detail: format!("expected 0, 1 or 2, got {t}"),
             });
@@ -160,7 +166,7 @@ impl PanoBatch {
 }
 
 impl MapBatch {
-    pub fn validate(&self) -> Result<(), CosmoError> {
+    pub fn validate(&self) -> Result<(), InputError> {
         let (b, g) = (self.batch, self.tokens);
         check_len("map.kinds", &self.kinds, b * g)?;
         check_len("map.node_ids", &self.node_ids, b * g)?;
@@ -172,13 +178,13 @@ impl MapBatch {
         check_prefix("map.kinds", &valid, g)?;
         for (row, kinds) in self.kinds.chunks(g.max(1)).enumerate() {
             if kinds.first() != Some(&NodeKind::Stop) || kinds[1..].contains(&NodeKind::Stop) {
-                return Err(CosmoError::Input {
+                return Err(InputError {
                     field: "map.kinds",
                     detail: format!("row {row}: token 0 and only token 0 must be Stop"),
                 });
             }
             if kinds.iter().filter(|k| **k == NodeKind::Current).count() != 1 {
-                return Err(CosmoError::Input {
+                return Err(InputError {
                     field: "map.kinds",
                     detail: format!("row {row}: expected exactly one Current node"),
                 });
@@ -188,13 +194,13 @@ impl MapBatch {
                 let id = self.node_ids[i];
                 let real = matches!(k, NodeKind::Visited | NodeKind::Current | NodeKind::Ghost);
                 if real && id < 0 {
-                    return Err(CosmoError::Input {
+                    return Err(InputError {
                         field: "map.node_ids",
                         detail: format!("row {row} token {t}: nodes need an id >= 0"),
                     });
                 }
                 if (*k == NodeKind::Ghost) == self.ghost_observers[i].is_empty() {
-                    return Err(CosmoError::Input {
+                    return Err(InputError {
                         field: "map.ghost_observers",
                         detail: format!("row {row} token {t}: ghost nodes, and only they, need at least one observer"),
                     });
