@@ -135,7 +135,8 @@ fn view_order_puts_view_t_at_token_t_then_the_objects() {
         let pos = obs.map.position_features(obs.heading, obs.elevation);
         let near = nearest_candidates(e);
         assert!(near.iter().any(Option::is_some));
-        assert_eq!(inp.view_token[r], std::array::from_fn(|t| t as u8));
+        let cur = obs.map.current();
+        assert!((0..36).all(|view| memory[r].token_of(cur, view) == view));
         for t in 0..36 {
             let i = r * v + t;
             assert_eq!(p.feats[i * f], t as f32, "token {t} is view {t}");
@@ -196,7 +197,7 @@ fn candidates_first_is_the_view_order_permuted() {
         for (t, &view) in layout.iter().enumerate() {
             let (i, k) = (r * v + t, r * v + view);
             assert_eq!(pb.feats[i * f], view as f32, "row {r} token {t}");
-            assert_eq!(b.view_token[r][view] as usize, t);
+            assert_eq!(m2[r].token_of(e.map().current(), view), t);
             assert_eq!(pb.feats[i * f..(i + 1) * f], pa.feats[k * f..(k + 1) * f]);
             assert_eq!(pb.loc[i * 7..(i + 1) * 7], pa.loc[k * 7..(k + 1) * 7]);
             assert_eq!(pb.nav_types[i], pa.nav_types[k]);
@@ -227,7 +228,7 @@ fn candidates_first_is_the_view_order_permuted() {
         for (&(id, view), &(id_b, tok)) in obs.iter().zip(&mb.ghost_observers[i]) {
             assert_eq!(id, id_b);
             if id == current {
-                assert_eq!(tok, b.view_token[r][view] as usize);
+                assert_eq!(tok, m2[r].token_of(current as usize, view));
                 checked += 1;
             }
         }

@@ -12,7 +12,7 @@ use burn::nn::Linear;
 use burn::prelude::*;
 use burn::tensor::activation::{log_softmax, softmax};
 
-use vln::batch::{text_batch, EpisodeMemory};
+use vln::batch::{text_batch, EpisodeMemory, StepInputs};
 use vln::env::{EpisodeSpec, NavEnv};
 use vln::geometry::NUM_VIEWS;
 
@@ -81,15 +81,15 @@ pub fn mrc_loss(
     let mut memory = vec![EpisodeMemory::default(); env.len()];
     let max_step_id = nav.step_embedding.weight.dims()[0] - 1;
     let obs = env.observe();
-    let (inputs, _) = step_inputs(data, nav.pano_order, &obs, &mut memory, 1, max_step_id)?;
-    let (mut pano, map) = (inputs.pano, inputs.map);
+    let (StepInputs { mut pano, map }, _) =
+        step_inputs(data, nav.pano_order, &obs, &mut memory, 1, max_step_id)?;
     let (b, v, f) = (pano.batch, pano.tokens, pano.feat_dim);
     let mut rows = Vec::new();
     let mut targets = Vec::new();
     for (r, o) in obs.iter().enumerate() {
         let logits = data.view_logits(o.graph.scan(), o.vp)?;
         for view in draw_masked_views(rng) {
-            let t = inputs.view_token[r][view] as usize;
+            let t = memory[r].token_of(o.map.current(), view);
             pano.feats[(r * v + t) * f..(r * v + t + 1) * f].fill(0.0);
             rows.push((r * (v + 1) + 1 + t) as i64);
             targets.extend_from_slice(&logits[view * classes..(view + 1) * classes]);

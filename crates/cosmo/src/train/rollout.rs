@@ -238,7 +238,7 @@ impl Greedy {
         let nodes: Vec<usize> = env.episodes().iter().map(|e| e.map().current()).collect();
         let obs = env.observe();
         let vps: Vec<usize> = obs.iter().map(|o| o.vp).collect();
-        let (StepInputs { pano, map, .. }, objects) = self.inputs(model, data, &obs)?;
+        let (StepInputs { pano, map }, objects) = self.inputs(model, data, &obs)?;
         let out = model.step(&mut self.state, &pano, &map)?;
         self.steps += 1;
         let g = map.tokens;
@@ -295,7 +295,7 @@ impl Greedy {
             .collect();
         if unscored.contains(&true) {
             let obs = env.observe();
-            let (StepInputs { pano, map, .. }, objects) = self.inputs(model, data, &obs)?;
+            let (StepInputs { pano, map }, objects) = self.inputs(model, data, &obs)?;
             let out = model.step(&mut self.state, &pano, &map)?;
             let g = map.tokens;
             let scores = host(&out.fused);

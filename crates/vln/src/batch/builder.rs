@@ -116,13 +116,12 @@ pub struct PanoRow<'a> {
     pub objects: Option<&'a VpObjects>,
 }
 
-/// A step's panorama and map batches, and where each row's views went.
+/// A step's panorama and map batches. Where each row's views went is in
+/// its memory: [`EpisodeMemory::token_of`] the current node.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepInputs {
     pub pano: PanoBatch,
     pub map: MapBatch,
-    /// Per row, the pano token of each view (token `NUM_VIEWS + j` is object j).
-    pub view_token: Vec<[u8; NUM_VIEWS]>,
 }
 
 /// The 36 view indices in token order for a viewpoint whose candidate
@@ -186,7 +185,6 @@ pub fn step_inputs(
         step_ids: vec![0; b * g],
         dist: vec![0.0; b * g * g],
     };
-    let mut view_tokens = Vec::with_capacity(b);
     for (r, (o, row)) in obs.iter().zip(rows).enumerate() {
         if row.views.len() != NUM_VIEWS * f {
             return Err(InputError {
@@ -256,7 +254,6 @@ pub fn step_inputs(
                 pano.local_pos[at..at + 7].copy_from_slice(&pos[node]);
             }
         }
-        view_tokens.push(view_token);
 
         // Map tokens.
         map.kinds[r * g] = NodeKind::Stop;
@@ -298,9 +295,5 @@ pub fn step_inputs(
             }
         }
     }
-    Ok(StepInputs {
-        pano,
-        map,
-        view_token: view_tokens,
-    })
+    Ok(StepInputs { pano, map })
 }
