@@ -258,7 +258,11 @@ fn every_experiment_file_reads_and_its_variants_differ() {
         .filter(|p| p.extension().is_some_and(|x| x == "toml"))
         .collect();
     files.sort();
-    assert!(files.len() >= 6, "{files:?}");
+    let names: Vec<_> = files.iter().map(|f| f.file_name().unwrap()).collect();
+    assert_eq!(
+        names,
+        ["ablations.toml", "pano_order.toml", "pretraining.toml"]
+    );
     for f in &files {
         let exp = Experiment::from_file(f).unwrap_or_else(|e| panic!("{e}"));
         assert!(
@@ -278,6 +282,36 @@ fn every_experiment_file_reads_and_its_variants_differ() {
             }
         }
     }
+    // Every comparison docs/results.md reports, against the plain COSMO cells.
+    let grid = Experiment::from_file(&dir.join("ablations.toml")).unwrap();
+    let variant = |name: &str| {
+        let v = grid.variants.iter().find(|v| v.name == name);
+        &v.unwrap_or_else(|| panic!("ablations.toml: no variant `{name}`"))
+            .config
+    };
+    for name in [
+        "duet",
+        "rss_mamba",
+        "rss_bi_mamba",
+        "rss_self_attn",
+        "cs3_concat_bi_mamba",
+        "cs3_cross_attn",
+        "order_ssm_last",
+    ] {
+        assert_ne!(variant(name).model, variant("cosmo").model, "{name}");
+    }
+    // Pretraining (with SAP's detours or without) or not, at equal
+    // fine-tuning steps.
+    let pre = Experiment::from_file(&dir.join("pretraining.toml")).unwrap();
+    let phases: Vec<(u64, f64, u64)> = pre
+        .variants
+        .iter()
+        .map(|v| {
+            let c = &v.config;
+            (c.pretrain.steps, c.pretrain.detours, c.finetune.steps)
+        })
+        .collect();
+    assert_eq!(phases, [(0, 0.4, 1700), (400, 0.4, 1700), (400, 0.0, 1700)]);
     let order = Experiment::from_file(&dir.join("pano_order.toml")).unwrap();
     let orders: Vec<PanoOrder> = order
         .variants

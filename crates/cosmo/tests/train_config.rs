@@ -200,6 +200,10 @@ fn run_rates_and_weights_outside_their_interval_are_refused() {
             "r.toml: key `pretrain.mlm`: -1 is outside [0, inf)",
         ),
         (
+            "[pretrain]\ndetours = 1.5".into(),
+            "r.toml: key `pretrain.detours`: 1.5 is outside [0, 1]",
+        ),
+        (
             "[finetune]\nog_weight = inf".into(),
             "r.toml: key `finetune.og_weight`: inf is outside [0, inf)",
         ),

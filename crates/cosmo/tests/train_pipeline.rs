@@ -227,3 +227,75 @@ fn pretraining_checkpoint_evaluates_as_the_pretrained_model() {
     assert_eq!(ev.episodes, data.split("val_unseen").unwrap().len());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// SAP's detours: a teacher-forced walk with a detour passes through the
+/// drawn off-path viewpoint (unless it meets the goal first, where the
+/// expert stops) and then walks back to the goal and stops there when its
+/// actions last, while one without a detour walks exactly the ground-truth
+/// path; a share of 0 draws nothing from the generator (runs without
+/// detours are unchanged).
+#[test]
+fn a_detoured_teacher_walk_visits_its_detour_then_reaches_the_goal() {
+    use cosmo::train::pretrain::with_detour;
+    use cosmo::train::rng::Rng;
+    use cosmo::train::rollout::{rollout, Feedback};
+    use vln::env::Status;
+    let t = Tmp::new("detours");
+    let (cfg, data) = prepare(&tiny(&t.0, 0, 1)).unwrap();
+    let device = Device::default();
+    let model = cfg.model.init(&device);
+    let mut rng = Rng::new(11);
+    let mut untouched = rng.clone();
+    let train = data.split("train").unwrap();
+    assert_eq!(with_detour(&data, &train[0], 0.0, &mut rng).detour, None);
+    assert_eq!(rng.next_u64(), untouched.next_u64());
+    let (mut there_and_back, mut met_goal) = (0, 0);
+    for item in train {
+        let d = with_detour(&data, item, 1.0, &mut rng);
+        let v = d.detour.expect("every house has viewpoints off a path");
+        assert!(!item.path.contains(&v));
+        let goal = *item.path.last().unwrap();
+        for it in [item, &d] {
+            let r = rollout(
+                &model,
+                &data,
+                &[it],
+                Feedback::Teacher,
+                15,
+                &mut rng,
+                &device,
+            )
+            .unwrap();
+            assert!(r.loss.unwrap().into_scalar::<f32>().is_finite());
+            let e = r.env.episode(0);
+            let vps: Vec<usize> = e.trajectory().iter().map(|s| s.0).collect();
+            let at_goal = e.map().node(e.map().current()).viewpoint == goal;
+            if it.detour.is_none() {
+                assert_eq!(vps, item.path);
+                assert!(at_goal && e.status() == Status::Stopped);
+                continue;
+            }
+            if e.status() == Status::Stopped {
+                assert!(at_goal, "{vps:?} stopped off the goal {goal}");
+            }
+            match vps.iter().position(|&x| x == v) {
+                Some(k) => {
+                    assert!(
+                        !vps[..k].contains(&goal),
+                        "{vps:?} walked past the goal {goal}"
+                    );
+                    there_and_back += at_goal as usize;
+                }
+                None => {
+                    assert!(
+                        at_goal && e.status() == Status::Stopped,
+                        "{vps:?} misses {v}"
+                    );
+                    met_goal += 1;
+                }
+            }
+        }
+    }
+    eprintln!("{there_and_back} detours walked there and back, {met_goal} met the goal first");
+    assert!(there_and_back > 0);
+}

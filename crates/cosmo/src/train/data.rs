@@ -109,6 +109,10 @@ pub struct NavItem {
     pub goals: Vec<usize>,
     /// REVERIE: the object to find.
     pub target: Option<ObjTarget>,
+    /// A training draw's off-path viewpoint (graph index) that a
+    /// teacher-forced rollout walks to before it follows the expert (SAP's
+    /// detours, see [`super::pretrain::with_detour`]); None as loaded.
+    pub detour: Option<usize>,
 }
 
 /// The target object of a REVERIE episode.
@@ -330,6 +334,7 @@ impl NavData {
                     tokens,
                     goals,
                     target,
+                    detour: None,
                 });
             }
             splits.insert(split.to_string(), items);

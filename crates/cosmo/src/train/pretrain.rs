@@ -175,20 +175,49 @@ pub fn mlm_loss(
     (log_softmax(logits, 1).gather(1, y).reshape([b * l]).neg() * w).sum()
 }
 
+/// A copy of `item` whose teacher-forced walk first takes a detour, with
+/// probability `share`: to a viewpoint of its house off the ground-truth
+/// path, drawn uniformly among those reachable from the start (DUET's SAP
+/// `neg_others` draws). The rollout labels every step with the expert's
+/// action toward the goal, so these walks teach the way back to the path,
+/// which on-path prefixes never show. `share = 0` draws nothing.
+pub fn with_detour(data: &NavData, item: &NavItem, share: f64, rng: &mut Rng) -> NavItem {
+    let mut out = item.clone();
+    if share <= 0.0 || rng.uniform() >= share {
+        return out;
+    }
+    let g = &data.graphs[&item.scan];
+    let start = item.path[0];
+    let off_path: Vec<usize> = (0..g.len())
+        .filter(|v| !item.path.contains(v) && g.distance(start, *v).is_finite())
+        .collect();
+    if !off_path.is_empty() {
+        out.detour = Some(off_path[rng.below(off_path.len())]);
+    }
+    out
+}
+
 /// SAP loss: teacher-forced rollout along the expert (= shortest, as the
-/// synthetic paths are) route, every step's action scored.
+/// synthetic paths are) route, every step's action scored; a `detours`
+/// share of the items first walk off the path ([`with_detour`]).
 pub fn sap_loss(
     model: &PretrainModel,
     data: &NavData,
     items: &[&NavItem],
     max_actions: usize,
+    detours: f64,
     rng: &mut Rng,
     device: &Device,
 ) -> Result<(Tensor<1>, f64), CosmoError> {
+    let drawn: Vec<NavItem> = items
+        .iter()
+        .map(|it| with_detour(data, it, detours, rng))
+        .collect();
+    let drawn: Vec<&NavItem> = drawn.iter().collect();
     let r = rollout(
         &model.nav,
         data,
-        items,
+        &drawn,
         Feedback::Teacher,
         max_actions,
         rng,

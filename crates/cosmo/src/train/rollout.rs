@@ -17,7 +17,7 @@ use burn::tensor::activation::log_softmax;
 
 use vln::batch::{text_batch, EpisodeMemory, StepInputs, VpObjects};
 use vln::env::{NavEnv, Observation};
-use vln::expert::Action;
+use vln::expert::{expert_action, Action};
 use vln::geometry::NUM_VIEWS;
 
 use crate::error::CosmoError;
@@ -375,6 +375,11 @@ pub fn rollout_og(
     let (mut og_targets, mut og_correct) = (0, 0);
     // Per row: (viewpoint, best object there) of the last observed step.
     let mut seen_obj: Vec<Option<(usize, Option<String>)>> = vec![None; b];
+    // Teacher forcing: the detours still to walk (see `NavItem::detour`).
+    let mut detours: Vec<Option<usize>> = match feedback {
+        Feedback::Teacher => items.iter().map(|it| it.detour).collect(),
+        _ => vec![None; b],
+    };
     for t in 0..max_actions {
         if env.all_done() {
             break;
@@ -398,6 +403,7 @@ pub fn rollout_og(
         let scores = host(&out.fused);
         let valid = host_mask(&out.fused_mask);
         let experts = env.expert_actions();
+        let walks = detour_actions(&env, &mut detours, max_actions / 2);
         if let Some(obj_scores) = &out.objects {
             let v = pano.tokens;
             let os = host(obj_scores);
@@ -455,7 +461,7 @@ pub fn rollout_og(
                 .max_by(|&i, &j| row[i].total_cmp(&row[j]))
                 .unwrap_or(0);
             let chosen = match feedback {
-                Feedback::Teacher => token_of(experts[r]),
+                Feedback::Teacher => token_of(walks[r].unwrap_or(experts[r])),
                 Feedback::Greedy => unreachable!("greedy rollouts run in `Greedy`"),
                 Feedback::Sample => {
                     // NaN-propagating max: a NaN score makes every weight
@@ -524,6 +530,41 @@ pub fn rollout_og(
         og_correct,
         pred_objs,
     })
+}
+
+/// Each row's move toward its detour, clearing the detours reached, those
+/// that met a goal on the way (the expert stops there: a goal walked past
+/// is a visited node, which no action can return to), those that no move
+/// brings closer and those still unreached after `budget` actions (so that
+/// actions remain to walk back), after which the row follows the expert.
+fn detour_actions(
+    env: &NavEnv,
+    detours: &mut [Option<usize>],
+    budget: usize,
+) -> Vec<Option<Action>> {
+    detours
+        .iter_mut()
+        .zip(env.episodes())
+        .map(|(detour, e)| {
+            let v = (*detour)?;
+            let here = e.map().node(e.map().current()).viewpoint;
+            let walk = match expert_action(e.graph(), e.map(), &[v]) {
+                Action::MoveTo(m)
+                    if here != v
+                        && !e.goals().contains(&here)
+                        && e.actions_taken() < budget
+                        && !e.done() =>
+                {
+                    Some(Action::MoveTo(m))
+                }
+                _ => None,
+            };
+            if walk.is_none() {
+                *detour = None;
+            }
+            walk
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -427,12 +427,16 @@ fn fresh<M: burn::module::Module>(
     m.fork(device)
 }
 
-/// A fresh pretraining model (navigation model and heads) of the run.
+/// A fresh pretraining model (navigation model and heads) of the run. Its
+/// navigation model is the one the run would fine-tune without pretraining,
+/// so that pretraining or not is compared from the same weights, seed for
+/// seed; the heads are drawn from a seed of their own.
 fn pretrain_model(cfg: &RunConfig, data: &NavData, device: &Device) -> PretrainModel {
-    let seed = Rng::stream(cfg.run.seed, purpose::INIT, 0).next_u64();
-    fresh(seed, device, |d| {
+    let nav = nav_model(cfg, device);
+    let heads_seed = Rng::stream(cfg.run.seed, purpose::INIT, 0).next_u64();
+    fresh(heads_seed, device, |d| {
         PretrainModel::new(
-            cfg.model.init(d),
+            nav,
             cfg.model.hidden,
             cfg.model.vocab,
             if cfg.pretrain.mrc > 0.0 {
@@ -445,7 +449,8 @@ fn pretrain_model(cfg: &RunConfig, data: &NavData, device: &Device) -> PretrainM
     })
 }
 
-/// A fresh navigation model of the run (fine-tuning without pretraining).
+/// A fresh navigation model of the run (pretraining's or, without it,
+/// fine-tuning's).
 fn nav_model(cfg: &RunConfig, device: &Device) -> NavModel {
     let seed = Rng::stream(cfg.run.seed, purpose::INIT, 1).next_u64();
     fresh(seed, device, |d| cfg.model.init(d))
@@ -509,7 +514,7 @@ pub fn pretrain(
             let loss = match task {
                 PretrainTask::Mlm => mlm_loss(m, &items, vocab, data.specials, rng, &device),
                 PretrainTask::Sap => {
-                    let (l, acc) = sap_loss(m, data, &items, max_actions, rng, &device)?;
+                    let (l, acc) = sap_loss(m, data, &items, max_actions, p.detours, rng, &device)?;
                     info.fields.insert("sap_acc".into(), json!(acc));
                     l
                 }

@@ -166,8 +166,18 @@ pub struct PretrainSection {
     pub mrc: f64,
     pub sap: f64,
     pub og: f64,
+    /// Share of SAP's items whose teacher first walks off the path, to a
+    /// random viewpoint of the house, and back (DUET's off-path SAP draws;
+    /// see [`super::pretrain::with_detour`]). Left out of config files when
+    /// 0, the share of runs written before the key existed.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub detours: f64,
     pub log_every: u64,
     pub checkpoint_every: u64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl PretrainSection {
@@ -192,6 +202,7 @@ impl Default for PretrainSection {
             mrc: 1.0,
             sap: 1.0,
             og: 0.0,
+            detours: 0.0,
             log_every: 10,
             checkpoint_every: 0,
         }
@@ -473,6 +484,12 @@ impl RunConfig {
         ] {
             float(key, w, at_least_0.0, at_least_0.1)?;
         }
+        float(
+            "pretrain.detours",
+            p.detours,
+            Bound::Closed(0.0),
+            Bound::Closed(1.0),
+        )?;
         if p.steps > 0 && p.mix().iter().all(|w| *w == 0.0) {
             return bad(
                 "pretrain",

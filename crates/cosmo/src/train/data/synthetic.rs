@@ -70,6 +70,7 @@ impl NavData {
                         tokens: vocab.encode(instr, max_len),
                         goals: vec![*it.path.last().expect("paths are non-empty")],
                         target: None,
+                        detour: None,
                     });
                 }
             }
@@ -139,6 +140,7 @@ fn reverie(world: &SynthWorld, dir: &Path, max_len: usize) -> Result<NavData, Co
                         obj_id: obj_id.clone(),
                         goals: goals.clone(),
                     }),
+                    detour: None,
                 });
             }
         }
