@@ -548,17 +548,12 @@ fn detour_actions(
         .map(|(detour, e)| {
             let v = (*detour)?;
             let here = e.map().node(e.map().current()).viewpoint;
-            let walk = match expert_action(e.graph(), e.map(), &[v]) {
-                Action::MoveTo(m)
-                    if here != v
-                        && !e.goals().contains(&here)
-                        && e.actions_taken() < budget
-                        && !e.done() =>
-                {
-                    Some(Action::MoveTo(m))
-                }
-                _ => None,
-            };
+            let over =
+                here == v || e.goals().contains(&here) || e.actions_taken() >= budget || e.done();
+            // The expert toward v alone: Stop only when no move is left.
+            let walk = (!over)
+                .then(|| expert_action(e.graph(), e.map(), &[v]))
+                .filter(|a| *a != Action::Stop);
             if walk.is_none() {
                 *detour = None;
             }
