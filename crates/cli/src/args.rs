@@ -12,7 +12,7 @@
 //! - run folders are `OUT/<run.name>` for `demo`, `train` and `pretrain`
 //!   alike ([`run_folder`]);
 //! - where the network computes is `--device` ([`DEVICE_HELP`]), overriding
-//!   a preset's `run.device`.
+//!   a preset's `run.device` (and `--devices` on the commands that train).
 //!
 //! Renamed flags keep their old spelling as a hidden clap `alias` for one
 //! release: `score --export`, `eval --submit` and `bench --export` are now
@@ -36,16 +36,55 @@ pub struct DeviceArg {
 }
 
 impl DeviceArg {
-    /// The device a run preset ends up with.
+    /// The device a run preset ends up with: `--device` replaces the
+    /// preset's `run.device` and its data-parallel `run.devices`.
     pub fn apply(self, cfg: &mut cosmo::train::runconfig::RunConfig) {
         if let Some(d) = self.device {
             cfg.run.device = d;
+            cfg.run.devices.clear();
         }
     }
 
     /// The device, opened (an error naming the feature or the driver).
     pub fn open(self) -> anyhow::Result<cosmo::burn::prelude::Device> {
         Ok(self.device.unwrap_or_default().open()?)
+    }
+}
+
+/// `--devices`, on the commands that train.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct DevicesArg {
+    /// Data-parallel training, devices comma-separated (vulkan:0,vulkan:1):
+    /// each step's batch is split into one share per device, the shares run
+    /// side by side, and their gradients are averaged on the first device,
+    /// which holds the optimizer and evaluates. Each share's loss is
+    /// averaged over its own rows, as in a data-parallel DUET run
+    /// [default: the preset's run.devices, else --device alone]
+    #[arg(
+        long,
+        value_name = "DEVICES",
+        value_delimiter = ',',
+        conflicts_with = "device"
+    )]
+    pub devices: Vec<cosmo::device::DeviceSpec>,
+}
+
+impl DevicesArg {
+    /// Sets the preset's `run.devices` (and so `run.device`, their first)
+    /// and checks the batches can be split over them; `file`: the preset.
+    pub fn apply(
+        &self,
+        cfg: &mut cosmo::train::runconfig::RunConfig,
+        file: &Path,
+    ) -> anyhow::Result<()> {
+        if let Some(first) = self.devices.first() {
+            cfg.run.device = *first;
+            cfg.run.devices = self.devices.clone();
+            cfg.check().map_err(|(key, detail)| {
+                anyhow!("{}: {key} (with --devices): {detail}", file.display())
+            })?;
+        }
+        Ok(())
     }
 }
 

@@ -57,6 +57,9 @@ pub struct Args {
     /// With `train`: steps of each phase to time.
     #[arg(long, default_value_t = 20)]
     pub steps: u64,
+    /// With `train`: the batch of both phases [default: the preset's].
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=65536))]
+    pub batch: Option<u64>,
     #[arg(long, help = crate::args::JSON_HELP)]
     pub json: bool,
     /// Repeats of text encoding and of each navigation step.
@@ -82,6 +85,8 @@ pub struct Args {
     pub threads: usize,
     #[command(flatten)]
     pub device: crate::args::DeviceArg,
+    #[command(flatten)]
+    pub devices: crate::args::DevicesArg,
 }
 
 /// compare.py in the checkout this binary was built from, or under the
@@ -128,6 +133,11 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
         None => RunConfig::from_toml_str(cosmo::train::demo::COSMO_TOML, "<demo preset>")?,
     };
     a.device.apply(&mut cfg);
+    if let Some(b) = a.batch {
+        (cfg.pretrain.batch, cfg.finetune.batch) = (b as usize, b as usize);
+    }
+    let file = a.config.clone().unwrap_or_else(|| "<demo preset>".into());
+    a.devices.apply(&mut cfg, &file)?;
     let dir = std::env::temp_dir().join(format!("cosmo_bench_train_{}", std::process::id()));
     cfg.run.out_dir = dir.clone();
     // Pretraining is timed whenever the config mixes tasks for it, even
@@ -153,6 +163,7 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
             "{}",
             serde_json::json!({
                 "config": cfg.run.name, "device": cfg.run.device.to_string(),
+                "devices": cfg.run.devices.iter().map(|d| d.to_string()).collect::<Vec<_>>(),
                 "threads": threads, "steps": a.steps,
                 "batch": cfg.finetune.batch,
                 "pretrain_samples_per_s": pre, "finetune_samples_per_s": ft,
@@ -162,8 +173,16 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
         );
         return Ok(());
     }
+    let on = match &cfg.run.devices[..] {
+        [] => cfg.run.device.to_string(),
+        ds => ds
+            .iter()
+            .map(|d| d.to_string())
+            .collect::<Vec<_>>()
+            .join(" + "),
+    };
     println!(
-        "{} ({} threads), {} steps per phase",
+        "{} on {on} ({} threads), {} steps per phase",
         cfg.run.name, threads, a.steps
     );
     if let Some(p) = pre {
@@ -191,6 +210,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if a.what == Some(What::Train) {
         return train_throughput(&a);
     }
+    anyhow::ensure!(
+        a.batch.is_none() && a.devices.devices.is_empty(),
+        "--batch and --devices time training: use them with `cosmo bench train`"
+    );
     if a.vs_torch {
         return vs_torch(&a);
     }

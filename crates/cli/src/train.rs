@@ -45,6 +45,8 @@ pub struct Args {
     pub nan_policy: NanPolicyArg,
     #[command(flatten)]
     pub device: crate::args::DeviceArg,
+    #[command(flatten)]
+    pub devices: crate::args::DevicesArg,
 }
 
 /// `--nan-policy` values.
@@ -70,11 +72,14 @@ impl Args {
         let mut cfg = RunConfig::from_toml_file(&self.config)?;
         crate::args::run_folder(&mut cfg, self.out.as_deref());
         self.device.apply(&mut cfg);
+        self.devices.apply(&mut cfg, &self.config)?;
         // A device that cannot open fails here, before the folder is claimed.
-        cfg.run
-            .device
-            .open()
-            .with_context(|| format!("{}: run.device (or --device)", self.config.display()))?;
+        cfg.run.training_devices().with_context(|| {
+            format!(
+                "{}: run.device / run.devices (or --device / --devices)",
+                self.config.display()
+            )
+        })?;
         let mode = match (self.resume, self.force) {
             (true, _) => Existing::Resume,
             (_, true) => Existing::Replace,

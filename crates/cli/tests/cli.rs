@@ -1592,6 +1592,60 @@ fn device_flags_are_checked_before_anything_is_written() {
     assert!(!run.exists(), "nothing written for a bad device");
 }
 
+/// `--devices` trains data-parallel and the run folder's config records the
+/// list; a list the batch cannot be split over is an error naming the file
+/// and the key before anything is written; `--device` and `--devices`
+/// exclude each other.
+#[test]
+fn train_devices_split_each_batch_and_are_checked_first() {
+    usage(
+        &[
+            "train",
+            "--config",
+            "x.toml",
+            "--device",
+            "cpu",
+            "--devices",
+            "cpu,cpu",
+        ],
+        "cannot be used with",
+    );
+    fails(
+        &["bench", "--only", "nav1", "--devices", "cpu,cpu"],
+        &["use them with `cosmo bench train`"],
+    );
+    let t = Tmp::new("devices");
+    let cfg = t.join("tiny.toml");
+    let run = t.join("run");
+    write(&cfg, &preset(&run, 1, 2, 4));
+    let c = arg(&cfg);
+    fails(
+        &["train", "--config", &c, "--devices", "cpu,cpu,cpu"],
+        &[
+            "tiny.toml",
+            "finetune.batch (with --devices)",
+            "at least one row per device of run.devices (3)",
+        ],
+    );
+    assert!(
+        !run.exists(),
+        "nothing written for a batch too small to split"
+    );
+    let j = ok(&[
+        "train",
+        "--config",
+        &c,
+        "--devices",
+        "cpu,cpu",
+        "--quiet",
+        "--json",
+    ])
+    .json_line();
+    assert_eq!(j["finetune"]["steps"], 2, "{j}");
+    let saved = read(&run.join("config.toml"));
+    assert!(saved.contains(r#"devices = ["cpu", "cpu"]"#), "{saved}");
+}
+
 /// Without `--features gpu` a GPU device is an error naming the feature and
 /// the packages, from every command that computes, before a run folder is
 /// claimed.

@@ -3,6 +3,11 @@
 //! Prints medians over repeats and the fused speedup.
 //!
 //! cargo bench -p cosmo --bench scan [-- FILTER]   (FILTER e.g. "CS3 b8")
+//!
+//! `SCAN_BENCH_DEVICE` names the device as `--device` does (default cpu;
+//! with `--features gpu`, e.g. `vulkan:cpu` times the CubeCL kernels
+//! against the composed ops), `SCAN_BENCH_REPS` the fused repeats (default
+//! 21; the naive ones are a third of them, at least one).
 
 use burn::prelude::*;
 use burn::tensor::Distribution;
@@ -63,6 +68,12 @@ fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
     }
 }
 
+/// Waits for `t`: reads a value of it. On a GPU `into_data` returns before
+/// the device is done; only reading the data waits.
+fn sync(t: Tensor<3>) {
+    let _ = t.sum().into_scalar::<f32>();
+}
+
 /// `SCAN_BENCH_FUSED_ONLY=1` skips the naive runs (for profiling the kernels).
 fn fused_only() -> bool {
     std::env::var_os("SCAN_BENCH_FUSED_ONLY").is_some()
@@ -75,17 +86,30 @@ fn row(what: &str, fused: f64, naive: f64) {
     );
 }
 
-fn bench(bs: usize, t: usize, label: &str) {
-    let dev = Device::flex();
-    let ad = Device::flex().autodiff();
-    let x = inputs(bs, t, &dev, false);
+/// The device named by `SCAN_BENCH_DEVICE` (default the CPU).
+fn device() -> Device {
+    let spec = std::env::var("SCAN_BENCH_DEVICE").unwrap_or_else(|_| "cpu".into());
+    let spec: cosmo::device::DeviceSpec = spec
+        .parse()
+        .unwrap_or_else(|e| panic!("SCAN_BENCH_DEVICE: {e}"));
+    spec.open()
+        .unwrap_or_else(|e| panic!("SCAN_BENCH_DEVICE: {e}"))
+}
+
+fn bench(bs: usize, t: usize, label: &str, dev: &Device) {
+    let ad = dev.clone().autodiff();
+    let x = inputs(bs, t, dev, false);
+    let fused_reps: usize = std::env::var("SCAN_BENCH_REPS")
+        .ok()
+        .and_then(|r| r.parse().ok())
+        .unwrap_or(21);
     let reps = |fused: bool| {
         if fused {
-            21
+            fused_reps
         } else if fused_only() {
             0
         } else {
-            7
+            (fused_reps / 3).max(1)
         }
     };
 
@@ -104,7 +128,7 @@ fn bench(bs: usize, t: usize, label: &str) {
                 x.c.clone(),
                 x.d.clone(),
             );
-            let _ = y.into_data();
+            sync(y);
         })
     };
     row(
@@ -120,7 +144,7 @@ fn bench(bs: usize, t: usize, label: &str) {
             } else {
                 naive::selective_scan_final_state
             };
-            let _ = f(x.u.clone(), x.delta.clone(), x.a.clone(), x.b.clone()).into_data();
+            sync(f(x.u.clone(), x.delta.clone(), x.a.clone(), x.b.clone()));
         })
     };
     row(
@@ -157,7 +181,7 @@ fn bench(bs: usize, t: usize, label: &str) {
                 .sum()
             };
             let g = loss.backward();
-            let _ = x.u.grad(&g).unwrap().into_data();
+            sync(x.u.grad(&g).unwrap());
         })
     };
     row(
@@ -173,8 +197,9 @@ fn bench(bs: usize, t: usize, label: &str) {
 }
 
 fn main() {
+    let dev = device();
     println!(
-        "selective scan, E = {E}, N = {N}, rayon threads = {}",
+        "selective scan on {dev:?}, E = {E}, N = {N}, rayon threads = {}",
         rayon::current_num_threads()
     );
     // Optional filter, e.g. `cargo bench -p cosmo --bench scan -- b8`.
@@ -186,7 +211,7 @@ fn main() {
         for (t, label) in [(74, "RSS"), (80, "CS3")] {
             let name = format!("{label} b{bs}");
             if filter.iter().all(|f| name.contains(f.as_str())) {
-                bench(bs, t, label);
+                bench(bs, t, label, &dev);
             }
         }
     }

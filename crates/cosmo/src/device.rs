@@ -2,8 +2,9 @@
 //!
 //! `cpu` is burn's Flex backend with cosmo's fused CPU kernels: the default
 //! and the fast path on a CPU. With the `gpu` cargo feature, `vulkan` and
-//! `wgpu` are adapters of burn's CubeCL backend; there the fused ops run as
-//! burn's composed tensor ops (see [`fused_ops_apply`]).
+//! `wgpu` are adapters of burn's CubeCL backend; there the selective scan
+//! runs cosmo's CubeCL kernels (`crate::scan`) and the other fused ops run
+//! as burn's composed tensor ops (see [`fused_ops_apply`]).
 //!
 //! Spelled `cpu`, `vulkan`, `vulkan:N` (the N-th discrete GPU), `vulkan:cpu`
 //! (a software driver such as Mesa's lavapipe, which wgpu never picks by

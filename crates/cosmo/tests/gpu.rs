@@ -1,8 +1,9 @@
 //! The GPU path (`--features gpu`) against the CPU one: every fused op, the
 //! selective scan (values and all gradients), the whole model's outputs and
-//! gradients, a short training run and checkpoints moved between devices.
-//! On the CPU the fused kernels run; on the GPU burn's composed ops do, so
-//! the CPU kernels are the GPU path's oracle and the other way round.
+//! gradients, a short training run, data-parallel shares on both devices
+//! and checkpoints moved between devices. On the CPU the fused kernels run;
+//! on the GPU the scan's CubeCL kernels and burn's composed ops do, so the
+//! CPU kernels are the GPU path's oracle and the other way round.
 //!
 //! The device is `COSMO_TEST_DEVICE` (default `vulkan:cpu`, Mesa's lavapipe:
 //! what CI runs); shapes are small because lavapipe is slow.
@@ -22,13 +23,12 @@ use cosmo::config::NavModelConfig;
 use cosmo::device::{cpu, DeviceSpec};
 use cosmo::model::NavModel;
 use cosmo::train::evaluate::EvalResult;
-use cosmo::train::log::JsonlLog;
 use cosmo::train::run::{eval_checkpoint, prepare, train, RunOptions};
 use cosmo::train::runconfig::RunConfig;
 use cosmo::{fused, probe, scan};
 
 mod common;
-use common::{checkpoint_weights, max_abs_diff};
+use common::{checkpoint_weights, losses, max_abs_diff};
 
 const TOL: f32 = 1e-4;
 
@@ -187,7 +187,17 @@ fn scan_inputs(bs: usize, t: usize, e: usize, n: usize) -> [Vec<f32>; 6] {
 
 #[test]
 fn selective_scan_values_and_all_gradients_equal_the_cpu_kernels() {
-    let (bs, t, e, n) = (2, 9, 12, 5);
+    scan_on_both(2, 9, 12, 5);
+}
+
+/// The paper's RSS sizes (E = 624, N = 16, 2 x 37 steps): more threads
+/// than one workgroup holds, as the kernels launch on a real model.
+#[test]
+fn selective_scan_kernels_hold_at_the_papers_sizes() {
+    scan_on_both(2, 74, 624, 16);
+}
+
+fn scan_on_both(bs: usize, t: usize, e: usize, n: usize) {
     let x = scan_inputs(bs, t, e, n);
     let (wy, wh) = (filler(bs * t * e, 17), filler(bs * e * n, 18));
     let run = |dev: &Device| {
@@ -364,21 +374,6 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-/// (phase, step, loss) of every logged training step.
-fn losses(dir: &Path) -> Vec<(String, u64, f64)> {
-    JsonlLog::read(&dir.join("log.jsonl"))
-        .iter()
-        .filter(|r| r.get("loss").is_some())
-        .map(|r| {
-            (
-                r["phase"].as_str().unwrap().to_string(),
-                r["step"].as_u64().unwrap(),
-                r["loss"].as_f64().unwrap(),
-            )
-        })
-        .collect()
-}
-
 fn assert_same_eval(what: &str, a: &EvalResult, b: &EvalResult) {
     assert_eq!(
         a.predictions, b.predictions,
@@ -445,4 +440,47 @@ fn training_on_the_gpu_gives_the_cpu_losses_and_checkpoints_cross_devices() {
     );
     std::fs::remove_dir_all(&dc).ok();
     std::fs::remove_dir_all(&dg).ok();
+}
+
+/// Data-parallel training with one share on the GPU (second, then first,
+/// where it holds the model and the optimizer): gradients cross devices
+/// each step, and the losses are the all-CPU two-share run's.
+#[test]
+fn data_parallel_shares_on_the_cpu_and_the_gpu_give_the_all_cpu_losses() {
+    let _one = alone();
+    let mut runs = Vec::new();
+    for (name, devices) in [
+        ("dp_cpu_cpu", [DeviceSpec::Cpu, DeviceSpec::Cpu]),
+        ("dp_cpu_gpu", [DeviceSpec::Cpu, gpu_spec()]),
+        ("dp_gpu_cpu", [gpu_spec(), DeviceSpec::Cpu]),
+    ] {
+        let dir = tmp(name);
+        let mut cfg = run_config(&dir, devices[0]);
+        cfg.run.devices = devices.to_vec();
+        cfg.check().unwrap();
+        let (cfg, data) = prepare(&cfg).unwrap();
+        let opts = RunOptions {
+            no_checkpoints: false,
+            ..RunOptions::scratch()
+        };
+        train(&cfg, &data, &opts).unwrap();
+        runs.push((name, losses(&dir)));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+    let (_, want) = &runs[0];
+    assert_eq!(
+        want.len(),
+        6,
+        "2 pretraining and 4 fine-tuning steps: {want:?}"
+    );
+    for (name, got) in &runs[1..] {
+        assert_eq!(got.len(), want.len(), "{name}");
+        for ((pw, sw, w), (pg, sg, g)) in want.iter().zip(got) {
+            assert_eq!((pw, sw), (pg, sg), "{name}");
+            assert!(
+                (w - g).abs() <= 1e-3 * w.abs().max(1.0),
+                "{name}: {pw} step {sw}: loss {g}, all-CPU {w}"
+            );
+        }
+    }
 }

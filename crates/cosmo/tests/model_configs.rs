@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use burn::prelude::*;
 use cosmo::branch::Stage;
 use cosmo::config::NavModelConfig;
+use cosmo::device::DeviceSpec;
 use cosmo::probe::toy_episode;
 use cosmo::train::experiment::Experiment;
 use vln::batch::PanoOrder;
@@ -261,7 +262,12 @@ fn every_experiment_file_reads_and_its_variants_differ() {
     let names: Vec<_> = files.iter().map(|f| f.file_name().unwrap()).collect();
     assert_eq!(
         names,
-        ["ablations.toml", "pano_order.toml", "pretraining.toml"]
+        [
+            "ablations.toml",
+            "data_parallel.toml",
+            "pano_order.toml",
+            "pretraining.toml"
+        ]
     );
     for f in &files {
         let exp = Experiment::from_file(f).unwrap_or_else(|e| panic!("{e}"));
@@ -319,4 +325,12 @@ fn every_experiment_file_reads_and_its_variants_differ() {
         .map(|v| v.config.model.pano_order)
         .collect();
     assert_eq!(orders, [PanoOrder::Views, PanoOrder::CandidatesFirst]);
+    // One device against two shares on the host, nothing else changed.
+    let dp = Experiment::from_file(&dir.join("data_parallel.toml")).unwrap();
+    let (one, two) = (&dp.variants[0].config, &dp.variants[1].config);
+    assert!(one.run.devices.is_empty());
+    assert_eq!(two.run.devices, [DeviceSpec::Cpu, DeviceSpec::Cpu]);
+    let mut same = two.clone();
+    same.run.devices.clear();
+    assert_eq!(&same, one);
 }

@@ -19,6 +19,7 @@ fn shipped_presets_parse() {
         "run_demo_reverie.toml",
         "run_r2r_paper.toml",
         "run_reverie_paper.toml",
+        "bench_paper_synth.toml",
     ] {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../configs")
@@ -120,6 +121,25 @@ fn run_err(text: &str) -> String {
 }
 
 #[test]
+fn the_first_of_run_devices_is_the_run_device_and_survives_a_round_trip() {
+    use cosmo::device::{Adapter, DeviceSpec};
+    let cfg = RunConfig::from_toml_str("[run]\ndevices = [\"vulkan:0\", \"vulkan:1\"]", "r.toml")
+        .unwrap();
+    let want = vec![
+        DeviceSpec::Vulkan(Adapter::Discrete(0)),
+        DeviceSpec::Vulkan(Adapter::Discrete(1)),
+    ];
+    assert_eq!((cfg.run.device, &cfg.run.devices), (want[0], &want));
+    // A run folder's config.toml reads back as the same config (--resume).
+    let again = RunConfig::from_toml_str(&cfg.to_toml(), "config.toml").unwrap();
+    assert_eq!(again, cfg);
+    // Without the key nothing is written for it.
+    let plain = RunConfig::from_toml_str("", "r.toml").unwrap();
+    assert!(plain.run.devices.is_empty());
+    assert!(!plain.to_toml().contains("devices"));
+}
+
+#[test]
 fn run_counts_outside_their_range_are_refused() {
     for (text, want) in [
         (
@@ -157,6 +177,18 @@ fn run_counts_outside_their_range_are_refused() {
         (
             "[run]\nout_dir = \"\"",
             "r.toml: key `run.out_dir`: \"\": expected a folder path",
+        ),
+        (
+            "[run]\ndevices = [\"cpu\", \"cpu\", \"cpu\"]\n[finetune]\nsteps = 1\nbatch = 2",
+            "r.toml: key `finetune.batch`: 2: expected at least one row per device of run.devices (3)",
+        ),
+        (
+            "[run]\ndevice = \"vulkan\"\ndevices = [\"cpu\", \"vulkan\"]",
+            "r.toml: key `run.device`: \"vulkan\" but run.devices starts with \"cpu\": the run's device is the first of run.devices (leave run.device out)",
+        ),
+        (
+            "[run]\ndevices = [\"cpu\", \"gpu\"]",
+            "r.toml: key `run.devices`: unknown device `gpu`: expected cpu, vulkan, vulkan:N, vulkan:cpu, wgpu, wgpu:N or wgpu:cpu",
         ),
     ] {
         assert_eq!(run_err(text), want, "{text}");
@@ -275,7 +307,7 @@ fn unknown_keys_anywhere_are_refused() {
         ),
         (
             "[run]\nnmae = \"x\"",
-            "r.toml: key `run.nmae`: unknown field `nmae`, expected one of `name`, `out_dir`, `seed`, `task`, `device`",
+            "r.toml: key `run.nmae`: unknown field `nmae`, expected one of `name`, `out_dir`, `seed`, `task`, `device`, `devices`",
         ),
         (
             "[pretrain.optim]\nlrr = 1.0",

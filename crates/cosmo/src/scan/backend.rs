@@ -1,5 +1,6 @@
-//! The scan as a burn backend extension: fused CPU kernels for Flex, and a
-//! hand-written backward registered for `Autodiff<Flex>`.
+//! The scan as a burn backend extension: fused CPU kernels for Flex (CubeCL
+//! kernels for the GPU backend are in `super::cube`), and a hand-written
+//! backward registered for `Autodiff` of either.
 
 use super::kernels::{self, ScanInputs, Seq, Upstream};
 use burn::backend::autodiff::{
@@ -12,10 +13,11 @@ use burn::backend::{backend_extension, tensor::FloatTensor, Flex, TensorMetadata
 use burn::tensor::{DType, TensorData};
 use burn_flex::FlexTensor;
 
-/// Backends with a fused selective scan. Implemented for `Flex` and
-/// `Autodiff<Flex, _>`; reach it through [`super::selective_scan`] and
+/// Backends with a fused selective scan. Implemented for `Flex`, for
+/// CubeCL's backend with the `gpu` feature (`super::cube`), and for
+/// `Autodiff` of either; reach it through [`super::selective_scan`] and
 /// [`super::selective_scan_final_state`], which take care of dispatch.
-#[backend_extension(Autodiff, Flex)]
+#[backend_extension(Autodiff, Flex, Cube: cfg(feature = "gpu"))]
 pub trait ScanBackend: burn::backend::Backend {
     /// y = scan(u, delta, a, b, c) + d u, shapes as in the module docs.
     fn fused_selective_scan(

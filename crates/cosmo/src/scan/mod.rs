@@ -14,15 +14,18 @@
 //! untouched and later steps (and the final state) are unchanged; the padded
 //! step's own output is C . h + 0 and should be ignored by the caller.
 //!
-//! f32 tensors on the CPU run the fused kernels ([`ScanBackend`], implemented
-//! for Flex and `Autodiff<Flex>` with a hand-written backward); other dtypes
-//! and other devices (a GPU) run [`naive`], the tensor-op oracle. burn 0.22's `Tensor<D>` carries
+//! f32 tensors run the fused kernels ([`ScanBackend`], with a hand-written
+//! backward under `Autodiff`): the CPU ones for Flex, and with the `gpu`
+//! feature CubeCL ones on the GPU backend (`cube`); other dtypes run
+//! [`naive`], the tensor-op oracle. burn 0.22's `Tensor<D>` carries
 //! its backend at run time, so these functions take plain `Tensor<D>`; the
 //! backend bound lives on [`ScanBackend`] (routed by `Dispatch`).
-//! The kernels flush values below 1e-30 to zero (decayed states would
+//! The CPU kernels flush values below 1e-30 to zero (decayed states would
 //! otherwise hit slow denormals); results differ from exact by < 1e-30.
 
 mod backend;
+#[cfg(feature = "gpu")]
+mod cube;
 pub mod kernels;
 pub mod naive;
 
@@ -32,9 +35,9 @@ use burn::backend::Dispatch;
 use burn::prelude::*;
 use burn::tensor::DType;
 
-/// The fused kernels apply: f32 tensors on the CPU backend.
-fn fusable(u: &Tensor<3>, ts: &[DType]) -> bool {
-    ts.iter().all(|&d| d == DType::F32) && crate::device::fused_ops_apply(&u.device())
+/// The fused kernels apply: f32 tensors (every backend compiled in has them).
+fn fusable(ts: &[DType]) -> bool {
+    ts.iter().all(|&d| d == DType::F32)
 }
 
 /// Selective scan: returns y, [batch, T, E]. See the module docs.
@@ -46,17 +49,14 @@ pub fn selective_scan(
     c: Tensor<3>,
     d: Tensor<1>,
 ) -> Tensor<3> {
-    if !fusable(
-        &u,
-        &[
-            u.dtype(),
-            delta.dtype(),
-            a.dtype(),
-            b.dtype(),
-            c.dtype(),
-            d.dtype(),
-        ],
-    ) {
+    if !fusable(&[
+        u.dtype(),
+        delta.dtype(),
+        a.dtype(),
+        b.dtype(),
+        c.dtype(),
+        d.dtype(),
+    ]) {
         return naive::selective_scan(u, delta, a, b, c, d);
     }
     Tensor::from_dispatch(Dispatch::fused_selective_scan(
@@ -77,7 +77,7 @@ pub fn selective_scan_final_state(
     a: Tensor<2>,
     b: Tensor<3>,
 ) -> Tensor<3> {
-    if !fusable(&u, &[u.dtype(), delta.dtype(), a.dtype(), b.dtype()]) {
+    if !fusable(&[u.dtype(), delta.dtype(), a.dtype(), b.dtype()]) {
         return naive::selective_scan_final_state(u, delta, a, b);
     }
     Tensor::from_dispatch(Dispatch::fused_selective_scan_final_state(

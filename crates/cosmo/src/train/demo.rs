@@ -136,6 +136,7 @@ fn load_config(text: &str, name: &str, opts: &DemoOptions) -> Result<RunConfig, 
     let mut cfg = RunConfig::from_toml_str(text, name)?;
     cfg.run.out_dir = out.join(&cfg.run.name);
     cfg.run.device = opts.device;
+    cfg.run.devices.clear();
     if quick {
         let s = &mut cfg.data.synth;
         s.houses = 8;

@@ -11,6 +11,7 @@ pub mod experiment;
 pub mod failpoint;
 pub mod log;
 pub mod mrc;
+pub mod parallel;
 pub mod pretrain;
 pub mod reverie;
 pub mod rng;

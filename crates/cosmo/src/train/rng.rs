@@ -34,6 +34,8 @@ pub mod purpose {
     pub const DROPOUT: u64 = 5;
     pub const INIT: u64 = 6;
     pub const ENDPOINT: u64 = 7;
+    /// Seeds of the shares of a data-parallel step (`train::parallel`).
+    pub const SHARD: u64 = 8;
 }
 
 impl Rng {

@@ -16,6 +16,7 @@
 //! is the one asked for) and `--force` deletes it and starts over.
 
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 use burn::module::Module;
 use burn::prelude::*;
@@ -249,7 +250,7 @@ pub(crate) fn dotted_entries(t: &toml::Table) -> Vec<(String, toml::Value)> {
 }
 
 /// Refuses to resume with a config other than the one in the run's
-/// `config.toml` (its folder, its device and the data-derived vocab size
+/// `config.toml` (its folder, its devices and the data-derived vocab size
 /// aside).
 fn same_config(cfg: &RunConfig) -> Result<(), CosmoError> {
     let path = cfg.run.out_dir.join("config.toml");
@@ -259,6 +260,7 @@ fn same_config(cfg: &RunConfig) -> Result<(), CosmoError> {
     let mut old = RunConfig::from_toml_file(&path)?;
     old.run.out_dir = cfg.run.out_dir.clone();
     old.run.device = cfg.run.device;
+    old.run.devices = cfg.run.devices.clone();
     old.model.vocab = cfg.model.vocab;
     if old == *cfg {
         return Ok(());
@@ -456,6 +458,15 @@ fn nav_model(cfg: &RunConfig, device: &Device) -> NavModel {
     fresh(seed, device, |d| cfg.model.init(d))
 }
 
+/// Step `step`'s rows of the training split, in the run's data order (the
+/// shards of a data-parallel step each read it).
+fn batch_of(order: &Mutex<DataOrder>, step: u64, size: usize) -> Vec<usize> {
+    order
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .batch(step, size)
+}
+
 /// Pretraining; returns the navigation model (heads dropped).
 pub fn pretrain(
     cfg: &RunConfig,
@@ -472,10 +483,10 @@ pub fn pretrain(
             detail: "the OG task needs REVERIE data (run.task = \"reverie\")".into(),
         });
     }
-    let device = cfg.run.device.open()?.autodiff();
-    let model = pretrain_model(cfg, data, &device);
+    let devices = cfg.run.training_devices()?;
+    let model = pretrain_model(cfg, data, &devices[0]);
     let train = data.split("train")?;
-    let mut order = DataOrder::new(cfg.run.seed, train.len());
+    let order = Mutex::new(DataOrder::new(cfg.run.seed, train.len()));
     let spec = PhaseSpec {
         run: &cfg.run.name,
         phase: "pretrain",
@@ -490,6 +501,7 @@ pub fn pretrain(
         quiet: opts.quiet,
         stop_after: None,
         nan_policy: opts.nan_policy,
+        devices: &devices,
     };
     let vocab = cfg.model.vocab;
     let max_actions = cfg.finetune.max_actions;
@@ -498,12 +510,10 @@ pub fn pretrain(
         model,
         opts.resume,
         log,
-        |m: &PretrainModel, step, rng| {
-            let owned: Vec<NavItem> = order
-                .batch(step, p.batch)
-                .into_iter()
-                .map(|i| along_path(&train[i]))
-                .collect();
+        |m: &PretrainModel, step, shard, rng| {
+            let rows = shard.take(batch_of(&order, step, p.batch));
+            let owned: Vec<NavItem> = rows.into_iter().map(|i| along_path(&train[i])).collect();
+            let device = shard.device;
             let items: Vec<&NavItem> = owned.iter().collect();
             let task = draw_task(p, &mut Rng::stream(cfg.run.seed, purpose::TASK, step));
             let mut info = StepInfo {
@@ -512,20 +522,20 @@ pub fn pretrain(
             };
             info.fields.insert("task".into(), json!(task.name()));
             let loss = match task {
-                PretrainTask::Mlm => mlm_loss(m, &items, vocab, data.specials, rng, &device),
+                PretrainTask::Mlm => mlm_loss(m, &items, vocab, data.specials, rng, device),
                 PretrainTask::Sap => {
-                    let (l, acc) = sap_loss(m, data, &items, max_actions, p.detours, rng, &device)?;
+                    let (l, acc) = sap_loss(m, data, &items, max_actions, p.detours, rng, device)?;
                     info.fields.insert("sap_acc".into(), json!(acc));
                     l
                 }
                 PretrainTask::Og => {
-                    let (l, acc) = og_loss(m, data, &items, max_actions, rng, &device)?;
+                    let (l, acc) = og_loss(m, data, &items, max_actions, rng, device)?;
                     info.fields.insert("og_acc".into(), json!(acc));
                     l
                 }
                 PretrainTask::Mrc => {
                     let head = m.mrc.as_ref().expect("the MRC head exists when mrc > 0");
-                    let (l, acc) = mrc_loss(&m.nav, head, data, &items, rng, &device)?;
+                    let (l, acc) = mrc_loss(&m.nav, head, data, &items, rng, device)?;
                     info.fields.insert("mrc_acc".into(), json!(acc));
                     l
                 }
@@ -557,14 +567,14 @@ pub fn finetune(
     log: &mut JsonlLog,
 ) -> Result<(NavModel, PhaseSummary, Vec<EvalResult>), CosmoError> {
     let f = &cfg.finetune;
+    let devices = cfg.run.training_devices()?;
     let eval_device = cfg.run.device.open()?;
-    let device = eval_device.clone().autodiff();
     let model = match init {
         Some(m) => m,
-        None => nav_model(cfg, &device),
+        None => nav_model(cfg, &devices[0]),
     };
     let train = data.split("train")?;
-    let mut order = DataOrder::new(cfg.run.seed ^ 0xF1, train.len());
+    let order = Mutex::new(DataOrder::new(cfg.run.seed ^ 0xF1, train.len()));
     let best_base = cfg.run.out_dir.join("best");
     let reverie = data.task == Task::Reverie;
     let endpoint_seed = cfg.run.seed ^ 0xF1;
@@ -582,6 +592,7 @@ pub fn finetune(
         quiet: opts.quiet,
         stop_after: opts.stop_after,
         nan_policy: opts.nan_policy,
+        devices: &devices,
     };
     let mut last_evals: Vec<EvalResult> = Vec::new();
     let (model, _, summary) = run_phase(
@@ -589,22 +600,23 @@ pub fn finetune(
         model,
         opts.resume,
         log,
-        |m: &NavModel, step, rng| {
-            let picked: Vec<&NavItem> = order
-                .batch(step, f.batch)
+        |m: &NavModel, step, shard, rng| {
+            let picked: Vec<&NavItem> = batch_of(&order, step, f.batch)
                 .into_iter()
                 .map(|i| &train[i])
                 .collect();
-            // REVERIE: a fresh endpoint per draw; R2R items pass unchanged.
-            let owned = finetune_draw(data, &picked, endpoint_seed, step);
+            // REVERIE: a fresh endpoint per draw, drawn for the whole batch
+            // (so the same on any number of devices); R2R items pass unchanged.
+            let owned = shard.take(finetune_draw(data, &picked, endpoint_seed, step));
             let items: Vec<&NavItem> = owned.iter().collect();
+            let device = shard.device;
             let og = if reverie && m.og_head.is_some() && f.og_weight > 0.0 {
                 OgLoss::AtGoals
             } else {
                 OgLoss::Off
             };
             // A rollout whose loss weight is zero would only cost time.
-            let mut loss = Tensor::<1>::zeros([1], &device);
+            let mut loss = Tensor::<1>::zeros([1], device);
             let mut info = StepInfo {
                 samples: 0,
                 fields: Map::new(),
@@ -617,7 +629,7 @@ pub fn finetune(
                 if weight <= 0.0 {
                     continue;
                 }
-                let r = rollout_og(m, data, &items, feedback, f.max_actions, og, rng, &device)?;
+                let r = rollout_og(m, data, &items, feedback, f.max_actions, og, rng, device)?;
                 if let Some(l) = r.loss {
                     loss = loss + l * weight;
                 }

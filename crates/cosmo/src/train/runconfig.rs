@@ -34,10 +34,33 @@ pub struct RunSection {
     /// on any device, so a run may resume elsewhere.
     #[serde(skip_serializing_if = "is_cpu")]
     pub device: DeviceSpec,
+    /// Data-parallel training (see [`super::parallel`]): each step's batch
+    /// is split over these devices, run side by side, and their gradients
+    /// averaged on the first, which holds the optimizer and evaluates. Its
+    /// first entry is the run's device (`run.device` may be left out);
+    /// `--devices` sets it. Empty: `run.device` alone.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub devices: Vec<DeviceSpec>,
 }
 
 fn is_cpu(d: &DeviceSpec) -> bool {
     *d == DeviceSpec::Cpu
+}
+
+/// Most devices one run trains on.
+pub const MAX_DEVICES: usize = 64;
+
+impl RunSection {
+    /// The devices a step computes on, opened for training: `run.devices`,
+    /// or `run.device` alone. The first holds the model.
+    pub fn training_devices(&self) -> Result<Vec<burn::prelude::Device>, CosmoError> {
+        let specs = if self.devices.is_empty() {
+            std::slice::from_ref(&self.device)
+        } else {
+            &self.devices[..]
+        };
+        specs.iter().map(|d| Ok(d.open()?.autodiff())).collect()
+    }
 }
 
 impl Default for RunSection {
@@ -48,6 +71,7 @@ impl Default for RunSection {
             seed: 0,
             task: Task::R2r,
             device: DeviceSpec::Cpu,
+            devices: Vec::new(),
         }
     }
 }
@@ -325,13 +349,19 @@ impl RunConfig {
                 )
             })
         }
-        let cfg = RunConfig {
-            run: section(table("run")?, "run", file)?,
+        let run_table = table("run")?;
+        let device_given = run_table.contains_key("device");
+        let mut cfg = RunConfig {
+            run: section(run_table, "run", file)?,
             data: section(table("data")?, "data", file)?,
             model: NavModelConfig::from_table(table("model")?, file)?,
             pretrain: section(table("pretrain")?, "pretrain", file)?,
             finetune: section(table("finetune")?, "finetune", file)?,
         };
+        // `run.devices` names the run's device first; `run.device` may be left out.
+        if let (false, Some(first)) = (device_given, cfg.run.devices.first()) {
+            cfg.run.device = *first;
+        }
         cfg.check().map_err(|(k, d)| err(&k, d))?;
         Ok(cfg)
     }
@@ -353,6 +383,46 @@ impl RunConfig {
             .map_err(|(k, d)| (format!("model.{k}"), d))?;
         if self.run.out_dir.as_os_str().is_empty() {
             return bad("run.out_dir", "\"\": expected a folder path".into());
+        }
+        let devices = self.run.devices.len();
+        if devices > MAX_DEVICES {
+            return bad(
+                "run.devices",
+                format!("{devices} devices: expected at most {MAX_DEVICES}"),
+            );
+        }
+        if let Some(first) = self.run.devices.first() {
+            if *first != self.run.device {
+                return bad(
+                    "run.device",
+                    format!(
+                        "\"{}\" but run.devices starts with \"{first}\": the run's device is the \
+                         first of run.devices (leave run.device out)",
+                        self.run.device
+                    ),
+                );
+            }
+            for (key, batch, used) in [
+                (
+                    "finetune.batch",
+                    self.finetune.batch,
+                    self.finetune.steps > 0,
+                ),
+                (
+                    "pretrain.batch",
+                    self.pretrain.batch,
+                    self.pretrain.steps > 0,
+                ),
+            ] {
+                if used && batch < devices {
+                    return bad(
+                        key,
+                        format!(
+                            "{batch}: expected at least one row per device of run.devices ({devices})"
+                        ),
+                    );
+                }
+            }
         }
         let d = &self.data;
         if !["synthetic", "files"].contains(&d.source.as_str()) {

@@ -8,7 +8,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::GradientsParams;
 use burn::prelude::*;
 use burn::store::ModuleSnapshot;
 use serde::{Deserialize, Serialize};
@@ -19,7 +18,8 @@ use crate::error::CosmoError;
 
 use super::checkpoint;
 use super::log::{JsonlLog, Progress};
-use super::rng::{burn_rng_lock, purpose, Rng};
+use super::parallel::{step_on, Shard, StepOutput};
+use super::rng::Rng;
 use super::runconfig::OptimSection;
 use super::schedule::{adamw, clip_global_norm, lr_at};
 
@@ -41,6 +41,8 @@ pub struct PhaseSpec<'a> {
     /// checkpoint (tests of exact resume; time-boxed runs).
     pub stop_after: Option<u64>,
     pub nan_policy: NanPolicy,
+    /// Data-parallel devices, the model's first (empty: the model's only).
+    pub devices: &'a [Device],
 }
 
 /// What a step whose loss or gradient norm is NaN or infinite does. Either
@@ -90,24 +92,23 @@ impl PhaseSummary {
     }
 }
 
-fn tensor_value(t: &Tensor<1>) -> f64 {
-    t.clone().into_scalar::<f32>() as f64
-}
-
-/// Runs (or resumes) one phase. `step_fn(model, step, rng)` returns the loss
-/// of 0-based step `step`; `eval_fn(model, steps_done, extra)` runs every
-/// `eval_every` steps and at the end, and may record state in `extra`.
+/// Runs (or resumes) one phase. `step_fn(model, step, shard, rng)` returns
+/// the loss of 0-based step `step` over its shard's share of the batch, on
+/// the shard's device (the whole batch on the model's device unless
+/// `spec.devices` names more, see [`super::parallel`]);
+/// `eval_fn(model, steps_done, extra)` runs every `eval_every` steps and at
+/// the end, and may record state in `extra`.
 pub fn run_phase<M, S, E>(
     spec: &PhaseSpec<'_>,
     mut model: M,
     resume: bool,
     log: &mut JsonlLog,
-    mut step_fn: S,
+    step_fn: S,
     mut eval_fn: E,
 ) -> Result<(M, TrainerState, PhaseSummary), CosmoError>
 where
     M: Module + ModuleSnapshot + Clone,
-    S: FnMut(&M, u64, &mut Rng) -> Result<(Tensor<1>, StepInfo), CosmoError>,
+    S: Fn(&M, u64, &Shard<'_>, &mut Rng) -> Result<(Tensor<1>, StepInfo), CosmoError> + Sync,
     E: FnMut(&M, u64, &mut Value, &Progress) -> Result<Map<String, Value>, CosmoError>,
 {
     let mut optim = adamw(spec.optim);
@@ -125,7 +126,13 @@ where
             state = st;
         }
     }
-    let device = model_device(&model);
+    // The first device holds the model; more make the steps data-parallel.
+    let devices = if spec.devices.is_empty() {
+        vec![model_device(&model)]
+    } else {
+        spec.devices.to_vec()
+    };
+    let dropout = spec.model_config.dropout > 0.0;
     let start = state.step;
     let label = format!("{} {}", spec.run, spec.phase);
     let mut progress = Progress::new(&label, start, spec.steps, spec.quiet);
@@ -138,17 +145,11 @@ where
     let mut window = (0.0f64, 0u64);
     let mut skips_in_a_row = 0u64;
     for step in start..spec.steps {
-        {
-            let _rng = burn_rng_lock();
-            device.seed(Rng::stream(spec.seed, purpose::DROPOUT, step).next_u64());
-        }
-        let mut rng = Rng::stream(spec.seed, purpose::SAMPLE, step);
-        let (mut loss, info) = step_fn(&model, step, &mut rng)?;
-        if super::failpoint::fires("loss-nan") {
-            loss = loss.mul_scalar(f32::NAN);
-        }
-        let loss_v = tensor_value(&loss);
-        let mut grads = GradientsParams::from_grads(loss.backward(), &model);
+        let StepOutput {
+            loss: loss_v,
+            mut grads,
+            info,
+        } = step_on(&model, step, spec.seed, &devices, dropout, &step_fn)?;
         let grad_norm = clip_global_norm(&model, &mut grads, spec.optim.grad_clip);
         let lr = lr_at(spec.optim, step, spec.steps);
         state.step = step + 1;

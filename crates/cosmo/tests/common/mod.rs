@@ -159,3 +159,18 @@ impl Drop for Tmp {
         std::fs::remove_dir_all(&self.0).ok();
     }
 }
+
+/// (phase, step, loss) of every training step a run folder's log holds.
+pub fn losses(dir: &std::path::Path) -> Vec<(String, u64, f64)> {
+    cosmo::train::log::JsonlLog::read(&dir.join("log.jsonl"))
+        .iter()
+        .filter(|r| r.get("loss").is_some())
+        .map(|r| {
+            (
+                r["phase"].as_str().unwrap().to_string(),
+                r["step"].as_u64().unwrap(),
+                r["loss"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
