@@ -231,3 +231,30 @@ fn a_two_device_run_is_deterministic_resumes_exactly_and_one_device_is_the_plain
         std::fs::remove_dir_all(d).ok();
     }
 }
+
+/// With dropout the shares draw masks from burn's one generator: they take
+/// turns, so two runs of the same split draw the same masks and give the
+/// same losses; and the masks are drawn (the losses differ from dropout 0).
+#[test]
+fn two_shares_with_dropout_are_deterministic() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let two = r#""cpu", "cpu""#;
+    let mut got = Vec::new();
+    for (name, dropout) in [("drop_a", 0.3), ("drop_b", 0.3), ("drop_none", 0.0)] {
+        let dir = tmp(name);
+        let mut cfg = config(&dir, two);
+        cfg.model.dropout = dropout;
+        cfg.pretrain.steps = 0;
+        let (cfg, data) = prepare(&cfg).unwrap();
+        train(&cfg, &data, &opts(false, None)).unwrap();
+        got.push(losses(&dir));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+    assert_eq!(got[0].len(), 6, "{:?}", got[0]);
+    assert_same_losses(&got[0], &got[1], 0.0, "the same split with dropout, twice");
+    assert!(
+        got[0].iter().zip(&got[2]).any(|(x, y)| x.2 != y.2),
+        "dropout 0.3 gave the dropout-0 losses: {:?}",
+        got[0]
+    );
+}

@@ -13,10 +13,14 @@ use super::results::Row;
 const COLOURS: [&str; 6] = [
     "#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b",
 ];
-const W: f64 = 640.0;
+/// The plot area's width; the legend beside it is as wide as its longest label.
+const PLOT_W: f64 = 434.0;
 const H: f64 = 400.0;
 const LEFT: f64 = 56.0;
-const RIGHT: f64 = 150.0;
+/// The legend's width at least, and per character of a label (DejaVu Sans
+/// at 11 px averages under 6.7 px a character).
+const RIGHT_MIN: f64 = 150.0;
+const LABEL_CHAR_W: f64 = 6.7;
 const TOP: f64 = 36.0;
 const BOTTOM: f64 = 48.0;
 
@@ -29,10 +33,14 @@ pub fn draw(exp: &Experiment, rows: &[Row]) -> anyhow::Result<Vec<PathBuf>> {
     let all = || drawn.iter().flat_map(|r| r.curve.iter());
     let (x0, x1) = span(all().map(|p| p.0 as f64));
     let (y0, y1) = span(all().flat_map(|p| [p.1 - p.2, p.1 + p.2]));
-    let (pw, ph) = (W - LEFT - RIGHT, H - TOP - BOTTOM);
+    let label = |r: &Row| format!("{} (n={})", r.name, r.seeds.len());
+    let longest = drawn.iter().map(|r| label(r).chars().count()).max();
+    let right = (50.0 + LABEL_CHAR_W * longest.unwrap_or(0) as f64).max(RIGHT_MIN);
+    let (pw, ph) = (PLOT_W, H - TOP - BOTTOM);
+    let w = LEFT + pw + right;
     let sx = |x: f64| LEFT + (x - x0) / (x1 - x0) * pw;
     let sy = |y: f64| TOP + ph - (y - y0) / (y1 - y0) * ph;
-    let mut svg = Svg::new(W, H, "DejaVu Sans");
+    let mut svg = Svg::new(w, H, "DejaVu Sans");
     let text = |svg: &mut Svg, x: f64, y: f64, anchor: &str, size: &str, s: &str| {
         svg.element(
             "text",
@@ -48,14 +56,14 @@ pub fn draw(exp: &Experiment, rows: &[Row]) -> anyhow::Result<Vec<PathBuf>> {
     let background: [(&str, String); 5] = [
         ("x", "0".into()),
         ("y", "0".into()),
-        ("width", num(W)),
+        ("width", num(w)),
         ("height", num(H)),
         ("fill", "white".into()),
     ];
     svg.element("rect", &background, None);
     let split = &drawn[0].split;
     let title = format!("{}: validation SR on {split}", exp.file.display());
-    text(&mut svg, W / 2.0, 22.0, "middle", "14", &title);
+    text(&mut svg, w / 2.0, 22.0, "middle", "14", &title);
     for k in 0..=4 {
         let f = k as f64 / 4.0;
         let (xv, yv) = (x0 + f * (x1 - x0), y0 + f * (y1 - y0));
@@ -146,7 +154,7 @@ pub fn draw(exp: &Experiment, rows: &[Row]) -> anyhow::Result<Vec<PathBuf>> {
         svg.element(
             "rect",
             &[
-                ("x", num(W - RIGHT + 12.0)),
+                ("x", num(w - right + 12.0)),
                 ("y", num(ly - 9.0)),
                 ("width", "20".into()),
                 ("height", "10".into()),
@@ -155,8 +163,7 @@ pub fn draw(exp: &Experiment, rows: &[Row]) -> anyhow::Result<Vec<PathBuf>> {
             ],
             None,
         );
-        let label = format!("{} (n={})", r.name, r.seeds.len());
-        text(&mut svg, W - RIGHT + 38.0, ly, "start", "11", &label);
+        text(&mut svg, w - right + 38.0, ly, "start", "11", &label(r));
     }
     let path = exp.out_dir.join("validation.png");
     let png = vln_viz::raster::svg_to_png(&svg.finish())?;
@@ -177,5 +184,53 @@ fn span(vals: impl Iterator<Item = f64>) -> (f64, f64) {
         (lo - 0.5, hi + 0.5)
     } else {
         (lo, hi)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A variant named at some length keeps its whole legend label inside
+    /// the picture: the columns at the right edge stay white.
+    #[test]
+    fn long_variant_names_fit_in_the_legend() {
+        let dir = std::env::temp_dir().join(format!("cosmo_plot_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let exp = Experiment {
+            file: "experiments/x.toml".into(),
+            seeds: vec![1],
+            out_dir: dir.clone(),
+            variants: Vec::new(),
+        };
+        let row = |name: &str, sr: f64| Row {
+            name: name.into(),
+            task: cosmo::train::runconfig::Task::R2r,
+            seeds: vec![1, 2, 3],
+            split: "val_unseen".into(),
+            step: 200,
+            stats: Vec::new(),
+            per_seed: Vec::new(),
+            parameters: None,
+            macs: None,
+            episodes_per_s: (0.0, 0.0),
+            breakdown: Vec::new(),
+            curve: vec![(100, sr, 2.0), (200, sr + 5.0, 3.0)],
+        };
+        for name in ["cosmo", "pretrain_400_on_path_with_detours_off_and_more"] {
+            let rows = [row("base", 40.0), row(name, 50.0)];
+            let files = draw(&exp, &rows).unwrap();
+            let png = std::fs::read(&files[0]).unwrap();
+            let pix = resvg::tiny_skia::Pixmap::decode_png(&png).unwrap();
+            let (w, h) = (pix.width() as usize, pix.height() as usize);
+            let data = pix.data();
+            for y in 0..h {
+                for x in w - 6..w {
+                    let p = &data[(y * w + x) * 4..][..3];
+                    assert_eq!(p, [255, 255, 255], "{name}: ink at ({x}, {y}) of {w} x {h}");
+                }
+            }
+        }
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -4,8 +4,8 @@
 //!
 //! One thread per (batch item, channel) walks the sequence and keeps that
 //! channel's N states in a scratch buffer. The backward pass first stores
-//! every step's states ([batch, T, E, N]; the CPU kernels recompute them per
-//! channel block instead, which a GPU thread cannot share), then runs the
+//! every step's states ([batch, T, E, N]; the CPU kernels recompute them
+//! per channel block in a cache-sized scratch instead), then runs the
 //! reverse recurrence; the sums over channels (the gradients of B and C) and
 //! over the batch (of A and D) are burn's reductions afterwards.
 //! Same maths as [`super::naive`] and the CPU kernels; no denormal flush.
