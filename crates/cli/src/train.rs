@@ -74,7 +74,7 @@ impl Args {
         self.device.apply(&mut cfg);
         self.devices.apply(&mut cfg, &self.config)?;
         // A device that cannot open fails here, before the folder is claimed.
-        cfg.run.training_devices().with_context(|| {
+        cfg.run.open_devices().with_context(|| {
             format!(
                 "{}: run.device / run.devices (or --device / --devices)",
                 self.config.display()

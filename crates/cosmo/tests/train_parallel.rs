@@ -6,11 +6,12 @@
 //!
 //! Shares on a GPU device beside the CPU are in `gpu.rs`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use cosmo::burn::module::{Module, ModuleVisitor, Param};
 use cosmo::burn::nn::{Linear, LinearConfig};
 use cosmo::burn::prelude::*;
+use cosmo::device::DeviceSpec;
 use cosmo::train::parallel::{step_on, Shard};
 use cosmo::train::rng::Rng;
 use cosmo::train::run::{prepare, train, RunOptions};
@@ -18,7 +19,7 @@ use cosmo::train::runconfig::RunConfig;
 use cosmo::train::trainer::StepInfo;
 
 mod common;
-use common::{checkpoint_weights, losses, max_abs_diff};
+use common::{checkpoint_weights, checkpointed as opts, losses, max_abs_diff, tiny_run, Tmp};
 
 /// burn's random draws (model init) are process-wide: one test at a time.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -65,8 +66,7 @@ fn grads_of(m: &Linear, g: &cosmo::burn::optim::GradientsParams) -> Vec<f32> {
                 .0
                 .get::<D>(p.id)
                 .expect("every parameter has a gradient");
-            self.1
-                .extend(t.into_data().convert::<f32>().to_vec::<f32>().unwrap());
+            self.1.extend(t.into_data().iter::<f32>());
         }
     }
     let mut v = V(g, Vec::new());
@@ -111,63 +111,21 @@ fn a_split_batch_gives_the_whole_batchs_loss_and_gradients() {
     }
 }
 
-fn config(out: &Path, devices: &str) -> RunConfig {
-    let text = format!(
-        r#"
-[run]
-out_dir = "{}"
-seed = 5
-devices = [{devices}]
-[data]
-max_instr_len = 40
-[data.synth]
-seed = 2
-houses = 5
-feature_dim = 16
-logit_dim = 0
-train_paths = 4
-val_seen_paths = 1
-unseen_paths = 1
-instructions_per_path = 1
-[model]
-preset = "tiny"
-feat_dim = 16
-max_positions = 48
-max_steps = 20
-[pretrain]
-steps = 2
-batch = 2
-log_every = 1
-mrc = 0.0
-optim = {{ lr = 1e-3, warmup = 1, weight_decay = 0.01, grad_clip = 1.0 }}
-[finetune]
-steps = 6
-batch = 3
-log_every = 1
-checkpoint_every = 3
-eval_splits = ["val_unseen"]
-optim = {{ lr = 1e-3, warmup = 2, weight_decay = 0.01, grad_clip = 1.0 }}
-"#,
-        out.display()
-    );
-    RunConfig::from_toml_str(&text, "parallel.toml").unwrap()
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("cosmo_parallel_{name}_{}", std::process::id()));
-    std::fs::remove_dir_all(&d).ok();
-    d
-}
-
-fn opts(resume: bool, stop_after: Option<u64>) -> RunOptions {
-    RunOptions {
-        resume,
-        quiet: true,
-        no_checkpoints: false,
-        stop_after,
-        ..RunOptions::scratch()
+/// The shared tiny run with another seed, fine-tuning batches of 3 (an
+/// uneven split over two devices) and `run.devices` set.
+fn config(out: &Path, devices: &[DeviceSpec]) -> RunConfig {
+    let mut cfg = tiny_run(out);
+    cfg.run.seed = 5;
+    cfg.finetune.batch = 3;
+    if let Some(first) = devices.first() {
+        cfg.run.device = *first;
     }
+    cfg.run.devices = devices.to_vec();
+    cfg.check().unwrap();
+    cfg
 }
+
+const TWO: [DeviceSpec; 2] = [DeviceSpec::Cpu, DeviceSpec::Cpu];
 
 fn assert_same_losses(a: &[(String, u64, f64)], b: &[(String, u64, f64)], tol: f64, what: &str) {
     assert_eq!(a.len(), b.len(), "{what}: {a:?} vs {b:?}");
@@ -184,7 +142,7 @@ fn assert_same_losses(a: &[(String, u64, f64)], b: &[(String, u64, f64)], tol: f
     }
 }
 
-fn run(dir: &Path, devices: &str, o: RunOptions) -> cosmo::train::run::RunOutcome {
+fn run(dir: &Path, devices: &[DeviceSpec], o: RunOptions) -> cosmo::train::run::RunOutcome {
     let (cfg, data) = prepare(&config(dir, devices)).unwrap();
     train(&cfg, &data, &o).unwrap()
 }
@@ -192,10 +150,10 @@ fn run(dir: &Path, devices: &str, o: RunOptions) -> cosmo::train::run::RunOutcom
 #[test]
 fn a_two_device_run_is_deterministic_resumes_exactly_and_one_device_is_the_plain_run() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let (a, b, one, plain) = (tmp("a"), tmp("b"), tmp("one"), tmp("plain"));
-    let two = r#""cpu", "cpu""#;
-    run(&a, two, opts(false, None));
-    let la = losses(&a);
+    let dirs = ["a", "b", "one", "plain"].map(|n| Tmp::new(&format!("parallel_{n}")));
+    let [a, b, one, plain] = [0, 1, 2, 3].map(|i| dirs[i].0.as_path());
+    run(a, &TWO, opts(false, None));
+    let la = losses(a);
     assert_eq!(
         la.len(),
         2 + 6,
@@ -205,10 +163,10 @@ fn a_two_device_run_is_deterministic_resumes_exactly_and_one_device_is_the_plain
 
     // Killed after step 4 (a checkpoint) and resumed: the same losses and
     // weights as the uninterrupted run, whatever order the threads ran in.
-    run(&b, two, opts(false, Some(4)));
-    let resumed = run(&b, two, opts(true, None));
+    run(b, &TWO, opts(false, Some(4)));
+    let resumed = run(b, &TWO, opts(true, None));
     assert_eq!(resumed.finetune.resumed_from, Some(4));
-    assert_same_losses(&la, &losses(&b), 1e-6, "resumed two-device run");
+    assert_same_losses(&la, &losses(b), 1e-6, "resumed two-device run");
     let cpu = cosmo::device::cpu();
     let worst = max_abs_diff(
         &checkpoint_weights(&a.join("last"), &cpu),
@@ -217,19 +175,16 @@ fn a_two_device_run_is_deterministic_resumes_exactly_and_one_device_is_the_plain
     assert!(worst <= 1e-6, "final weights differ by up to {worst}");
 
     // One device listed is the run without the key, step for step.
-    run(&one, r#""cpu""#, opts(false, None));
-    run(&plain, "", opts(false, None));
-    let lp = losses(&plain);
-    assert_same_losses(&losses(&one), &lp, 0.0, "run.devices = [\"cpu\"]");
+    run(one, &[DeviceSpec::Cpu], opts(false, None));
+    run(plain, &[], opts(false, None));
+    let lp = losses(plain);
+    assert_same_losses(&losses(one), &lp, 0.0, "run.devices = [\"cpu\"]");
     // Two shares normalise over their own rows: another step than one
     // device's (if this ever held, the split would not be taking effect).
     assert!(
         la.iter().zip(&lp).any(|(x, y)| (x.2 - y.2).abs() > 1e-6),
         "two devices gave the one-device losses: {la:?}"
     );
-    for d in [a, b, one, plain] {
-        std::fs::remove_dir_all(d).ok();
-    }
 }
 
 /// With dropout the shares draw masks from burn's one generator: they take
@@ -238,17 +193,15 @@ fn a_two_device_run_is_deterministic_resumes_exactly_and_one_device_is_the_plain
 #[test]
 fn two_shares_with_dropout_are_deterministic() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let two = r#""cpu", "cpu""#;
     let mut got = Vec::new();
     for (name, dropout) in [("drop_a", 0.3), ("drop_b", 0.3), ("drop_none", 0.0)] {
-        let dir = tmp(name);
-        let mut cfg = config(&dir, two);
+        let dir = Tmp::new(&format!("parallel_{name}"));
+        let mut cfg = config(&dir.0, &TWO);
         cfg.model.dropout = dropout;
         cfg.pretrain.steps = 0;
         let (cfg, data) = prepare(&cfg).unwrap();
         train(&cfg, &data, &opts(false, None)).unwrap();
-        got.push(losses(&dir));
-        std::fs::remove_dir_all(&dir).ok();
+        got.push(losses(&dir.0));
     }
     assert_eq!(got[0].len(), 6, "{:?}", got[0]);
     assert_same_losses(&got[0], &got[1], 0.0, "the same split with dropout, twice");

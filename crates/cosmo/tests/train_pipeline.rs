@@ -269,7 +269,7 @@ fn a_detoured_teacher_walk_visits_its_detour_then_reaches_the_goal() {
             assert!(r.loss.unwrap().into_scalar::<f32>().is_finite());
             let e = r.env.episode(0);
             let vps: Vec<usize> = e.trajectory().iter().map(|s| s.0).collect();
-            let at_goal = e.map().node(e.map().current()).viewpoint == goal;
+            let at_goal = e.map().current_viewpoint() == goal;
             if it.detour.is_none() {
                 assert_eq!(vps, item.path);
                 assert!(at_goal && e.status() == Status::Stopped);

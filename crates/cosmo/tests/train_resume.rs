@@ -6,52 +6,10 @@ use std::path::{Path, PathBuf};
 
 use cosmo::train::checkpoint;
 use cosmo::train::log::JsonlLog;
-use cosmo::train::run::{prepare, train, RunOptions};
-use cosmo::train::runconfig::RunConfig;
+use cosmo::train::run::{prepare, train};
 
 mod common;
-use common::{checkpoint_weights, max_abs_diff};
-
-fn config(out: &Path) -> RunConfig {
-    let text = format!(
-        r#"
-[run]
-out_dir = "{}"
-seed = 11
-[data]
-max_instr_len = 40
-[data.synth]
-seed = 2
-houses = 5
-feature_dim = 16
-logit_dim = 0
-train_paths = 4
-val_seen_paths = 1
-unseen_paths = 1
-instructions_per_path = 1
-[model]
-preset = "tiny"
-feat_dim = 16
-max_positions = 48
-max_steps = 20
-[pretrain]
-steps = 2
-batch = 2
-log_every = 1
-mrc = 0.0
-optim = {{ lr = 1e-3, warmup = 1, weight_decay = 0.01, grad_clip = 1.0 }}
-[finetune]
-steps = 6
-batch = 2
-log_every = 1
-checkpoint_every = 3
-eval_splits = ["val_unseen"]
-optim = {{ lr = 1e-3, warmup = 2, weight_decay = 0.01, grad_clip = 1.0 }}
-"#,
-        out.display()
-    );
-    RunConfig::from_toml_str(&text, "resume.toml").unwrap()
-}
+use common::{checkpoint_weights, checkpointed as opts, max_abs_diff, tiny_run as config};
 
 /// Model init draws from burn's process-wide RNG: tests in this file run
 /// one at a time so that one test's draws never interleave with another's.
@@ -69,16 +27,6 @@ fn finetune_losses(dir: &Path) -> Vec<(u64, f64)> {
         .filter(|r| r["phase"] == "finetune" && r.get("loss").is_some())
         .map(|r| (r["step"].as_u64().unwrap(), r["loss"].as_f64().unwrap()))
         .collect()
-}
-
-fn opts(resume: bool, stop_after: Option<u64>) -> RunOptions {
-    RunOptions {
-        resume,
-        quiet: true,
-        no_checkpoints: false,
-        stop_after,
-        ..RunOptions::scratch()
-    }
 }
 
 #[test]

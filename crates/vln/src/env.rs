@@ -137,7 +137,7 @@ impl Episode {
     }
 
     pub fn observe(&self) -> Observation<'_> {
-        let vp = self.map.node(self.map.current()).viewpoint;
+        let vp = self.map.current_viewpoint();
         Observation {
             viewpoint: self.graph.id(vp),
             vp,

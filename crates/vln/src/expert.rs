@@ -24,7 +24,7 @@ pub fn distance_to_goals(graph: &ScanGraph, v: usize, goals: &[usize]) -> f64 {
 /// The expert's action for the map's current state; ties go to the lowest
 /// map index. With no ghost node left it stops.
 pub fn expert_action(graph: &ScanGraph, map: &TopoMap, goals: &[usize]) -> Action {
-    let cur = map.node(map.current()).viewpoint;
+    let cur = map.current_viewpoint();
     if goals.contains(&cur) {
         return Action::Stop;
     }

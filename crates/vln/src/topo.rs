@@ -85,6 +85,10 @@ impl TopoMap {
     pub fn current(&self) -> usize {
         self.current
     }
+    /// The graph viewpoint of the current node.
+    pub fn current_viewpoint(&self) -> usize {
+        self.nodes[self.current].viewpoint
+    }
     /// Map indices of ghost (unvisited) nodes.
     pub fn ghosts(&self) -> impl Iterator<Item = usize> + '_ {
         (0..self.nodes.len()).filter(|&i| !self.nodes[i].visited)

@@ -15,13 +15,12 @@
 
 use std::ops::Range;
 
-use burn::module::Module;
+use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::prelude::*;
 use serde_json::{Map, Value};
 
 use super::rng::{burn_rng_lock, purpose, Rng};
-use super::schedule::param_ids;
 use super::trainer::StepInfo;
 use crate::error::CosmoError;
 
@@ -100,8 +99,8 @@ where
     Ok((value, grads, info))
 }
 
-/// Runs step `step` over `devices` (the first holds `model`); see the
-/// module docs. `dropout`: whether the model draws dropout masks.
+/// Runs step `step` over `devices` (at least one; the first holds `model`);
+/// see the module docs. `dropout`: whether the model draws dropout masks.
 pub fn step_on<M, S>(
     model: &M,
     step: u64,
@@ -114,7 +113,7 @@ where
     M: Module,
     S: Fn(&M, u64, &Shard<'_>, &mut Rng) -> Result<(Tensor<1>, StepInfo), CosmoError> + Sync,
 {
-    let count = devices.len().max(1);
+    let count = devices.len();
     let shard = |index| Shard {
         index,
         count,
@@ -165,37 +164,31 @@ where
     })
 }
 
-fn add_weighted<const D: usize>(
-    out: &mut GradientsParams,
-    parts: &mut [(GradientsParams, f64)],
-    id: burn::module::ParamId,
-) {
-    let sum = parts
-        .iter_mut()
-        .filter_map(|(g, w)| g.remove::<D>(id).map(|t| t.mul_scalar(*w)))
-        .reduce(|a, b| a + b);
-    if let Some(s) = sum {
-        out.register::<D>(id, s);
-    }
-}
-
 /// Σ w_k g_k per parameter of `model`; a share without a gradient for a
 /// parameter (its loss never reached it) counts as zero there.
-pub fn weighted_sum<M: Module>(
-    model: &M,
-    mut parts: Vec<(GradientsParams, f64)>,
-) -> GradientsParams {
-    let mut out = GradientsParams::new();
-    for (id, rank) in param_ids(model) {
-        match rank {
-            1 => add_weighted::<1>(&mut out, &mut parts, id),
-            2 => add_weighted::<2>(&mut out, &mut parts, id),
-            3 => add_weighted::<3>(&mut out, &mut parts, id),
-            4 => add_weighted::<4>(&mut out, &mut parts, id),
-            _ => {}
+pub fn weighted_sum<M: Module>(model: &M, parts: Vec<(GradientsParams, f64)>) -> GradientsParams {
+    struct Sum {
+        parts: Vec<(GradientsParams, f64)>,
+        out: GradientsParams,
+    }
+    impl ModuleVisitor for Sum {
+        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+            let sum = self
+                .parts
+                .iter_mut()
+                .filter_map(|(g, w)| g.remove::<D>(p.id).map(|t| t.mul_scalar(*w)))
+                .reduce(|a, b| a + b);
+            if let Some(s) = sum {
+                self.out.register::<D>(p.id, s);
+            }
         }
     }
-    out
+    let mut v = Sum {
+        parts,
+        out: GradientsParams::new(),
+    };
+    model.visit(&mut v);
+    v.out
 }
 
 /// The shares' reports as one: samples add up; of the fields, integers are

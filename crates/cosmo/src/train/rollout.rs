@@ -547,7 +547,7 @@ fn detour_actions(
         .zip(env.episodes())
         .map(|(detour, e)| {
             let v = (*detour)?;
-            let here = e.map().node(e.map().current()).viewpoint;
+            let here = e.map().current_viewpoint();
             let over =
                 here == v || e.goals().contains(&here) || e.actions_taken() >= budget || e.done();
             // The expert toward v alone: Stop only when no move is left.

@@ -458,6 +458,11 @@ fn nav_model(cfg: &RunConfig, device: &Device) -> NavModel {
     fresh(seed, device, |d| cfg.model.init(d))
 }
 
+/// The devices, tracking gradients (training's).
+fn autodiff(devices: Vec<Device>) -> Vec<Device> {
+    devices.into_iter().map(|d| d.autodiff()).collect()
+}
+
 /// Step `step`'s rows of the training split, in the run's data order (the
 /// shards of a data-parallel step each read it).
 fn batch_of(order: &Mutex<DataOrder>, step: u64, size: usize) -> Vec<usize> {
@@ -483,7 +488,7 @@ pub fn pretrain(
             detail: "the OG task needs REVERIE data (run.task = \"reverie\")".into(),
         });
     }
-    let devices = cfg.run.training_devices()?;
+    let devices = autodiff(cfg.run.open_devices()?);
     let model = pretrain_model(cfg, data, &devices[0]);
     let train = data.split("train")?;
     let order = Mutex::new(DataOrder::new(cfg.run.seed, train.len()));
@@ -567,8 +572,9 @@ pub fn finetune(
     log: &mut JsonlLog,
 ) -> Result<(NavModel, PhaseSummary, Vec<EvalResult>), CosmoError> {
     let f = &cfg.finetune;
-    let devices = cfg.run.training_devices()?;
-    let eval_device = cfg.run.device.open()?;
+    let opened = cfg.run.open_devices()?;
+    let eval_device = opened[0].clone();
+    let devices = autodiff(opened);
     let model = match init {
         Some(m) => m,
         None => nav_model(cfg, &devices[0]),

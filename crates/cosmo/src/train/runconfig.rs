@@ -51,15 +51,15 @@ fn is_cpu(d: &DeviceSpec) -> bool {
 pub const MAX_DEVICES: usize = 64;
 
 impl RunSection {
-    /// The devices a step computes on, opened for training: `run.devices`,
-    /// or `run.device` alone. The first holds the model.
-    pub fn training_devices(&self) -> Result<Vec<burn::prelude::Device>, CosmoError> {
+    /// The devices a step computes on, opened: `run.devices`, or
+    /// `run.device` alone. The first holds the model and evaluates.
+    pub fn open_devices(&self) -> Result<Vec<burn::prelude::Device>, CosmoError> {
         let specs = if self.devices.is_empty() {
             std::slice::from_ref(&self.device)
         } else {
             &self.devices[..]
         };
-        specs.iter().map(|d| Ok(d.open()?.autodiff())).collect()
+        specs.iter().map(|d| d.open()).collect()
     }
 }
 
@@ -385,12 +385,8 @@ impl RunConfig {
             return bad("run.out_dir", "\"\": expected a folder path".into());
         }
         let devices = self.run.devices.len();
-        if devices > MAX_DEVICES {
-            return bad(
-                "run.devices",
-                format!("{devices} devices: expected at most {MAX_DEVICES}"),
-            );
-        }
+        int_in(devices as u64, 0, MAX_DEVICES as u64, " devices")
+            .map_err(|d| ("run.devices".to_string(), d))?;
         if let Some(first) = self.run.devices.first() {
             if *first != self.run.device {
                 return bad(

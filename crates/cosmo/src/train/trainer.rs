@@ -41,7 +41,8 @@ pub struct PhaseSpec<'a> {
     /// checkpoint (tests of exact resume; time-boxed runs).
     pub stop_after: Option<u64>,
     pub nan_policy: NanPolicy,
-    /// Data-parallel devices, the model's first (empty: the model's only).
+    /// Where steps compute: the model's device, then any more for
+    /// data-parallel steps (at least one).
     pub devices: &'a [Device],
 }
 
@@ -126,12 +127,6 @@ where
             state = st;
         }
     }
-    // The first device holds the model; more make the steps data-parallel.
-    let devices = if spec.devices.is_empty() {
-        vec![model_device(&model)]
-    } else {
-        spec.devices.to_vec()
-    };
     let dropout = spec.model_config.dropout > 0.0;
     let start = state.step;
     let label = format!("{} {}", spec.run, spec.phase);
@@ -149,7 +144,7 @@ where
             loss: loss_v,
             mut grads,
             info,
-        } = step_on(&model, step, spec.seed, &devices, dropout, &step_fn)?;
+        } = step_on(&model, step, spec.seed, spec.devices, dropout, &step_fn)?;
         let grad_norm = clip_global_norm(&model, &mut grads, spec.optim.grad_clip);
         let lr = lr_at(spec.optim, step, spec.steps);
         state.step = step + 1;
@@ -317,12 +312,4 @@ pub fn save_state<M: ModuleSnapshot>(
         optim,
         serde_json::to_value(state).expect("state serialises"),
     )
-}
-
-fn model_device<M: Module>(model: &M) -> Device {
-    model
-        .devices()
-        .into_iter()
-        .next()
-        .unwrap_or_else(|| crate::device::cpu().autodiff())
 }

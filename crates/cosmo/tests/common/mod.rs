@@ -174,3 +174,58 @@ pub fn losses(dir: &std::path::Path) -> Vec<(String, u64, f64)> {
         })
         .collect()
 }
+
+/// A tiny synthetic run writing to `out`: 2 pretraining steps, then 6
+/// fine-tuning steps of batch 2 with a checkpoint every 3.
+pub fn tiny_run(out: &std::path::Path) -> cosmo::train::runconfig::RunConfig {
+    let text = format!(
+        r#"
+[run]
+out_dir = "{}"
+seed = 11
+[data]
+max_instr_len = 40
+[data.synth]
+seed = 2
+houses = 5
+feature_dim = 16
+logit_dim = 0
+train_paths = 4
+val_seen_paths = 1
+unseen_paths = 1
+instructions_per_path = 1
+[model]
+preset = "tiny"
+feat_dim = 16
+max_positions = 48
+max_steps = 20
+[pretrain]
+steps = 2
+batch = 2
+log_every = 1
+mrc = 0.0
+optim = {{ lr = 1e-3, warmup = 1, weight_decay = 0.01, grad_clip = 1.0 }}
+[finetune]
+steps = 6
+batch = 2
+log_every = 1
+checkpoint_every = 3
+eval_splits = ["val_unseen"]
+optim = {{ lr = 1e-3, warmup = 2, weight_decay = 0.01, grad_clip = 1.0 }}
+"#,
+        out.display()
+    );
+    cosmo::train::runconfig::RunConfig::from_toml_str(&text, "tiny_run.toml").unwrap()
+}
+
+/// Options of a quiet run that writes checkpoints (`stop_after`: stop there
+/// as if killed right after the checkpoint).
+pub fn checkpointed(resume: bool, stop_after: Option<u64>) -> cosmo::train::run::RunOptions {
+    cosmo::train::run::RunOptions {
+        resume,
+        quiet: true,
+        no_checkpoints: false,
+        stop_after,
+        ..cosmo::train::run::RunOptions::scratch()
+    }
+}
