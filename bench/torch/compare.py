@@ -14,7 +14,8 @@ Run from the repository root after `cargo build --release -p cosmo-cli`:
     python3 bench/torch/compare.py [--threads 2] [--reps 20] [--train-reps 3]
 
 On a GPU: `--device cuda` runs PyTorch there, and `--cosmo-device vulkan`
-runs cosmo there (a binary built with `--features gpu`, see docs/gpu.md).
+runs cosmo there (a binary built with `--features gpu`), or
+`--cosmo-device torch:cuda` (built with `--features torch`), see docs/gpu.md.
 """
 
 import argparse
@@ -125,7 +126,7 @@ def main():
     ap.add_argument("--train-reps", type=int, default=3)
     ap.add_argument("--dir", default=None, help="export folder (default: a temporary one)")
     ap.add_argument("--device", default="cpu", help="PyTorch's device (cpu, cuda, cuda:1, ...)")
-    ap.add_argument("--cosmo-device", default="cpu", help="cosmo's --device (cpu, vulkan, ...)")
+    ap.add_argument("--cosmo-device", default="cpu", help="cosmo's --device (cpu, vulkan, torch:cuda, ...)")
     a = ap.parse_args()
     # Every tensor cosmo_torch.py makes (inputs, masks, weights) goes there.
     torch.set_default_device(a.device)

@@ -26,7 +26,7 @@ use anyhow::anyhow;
 pub const JSON_HELP: &str = "Print the results as one JSON object, the last line on stdout, instead of the text (rates x100, as the text shows them)";
 
 /// Help of every `--device` flag.
-pub const DEVICE_HELP: &str = "Where the network computes: cpu (the fast path on a CPU), or with a binary built with `--features gpu`: vulkan, vulkan:N (the N-th discrete GPU), vulkan:cpu (a software driver such as Mesa's lavapipe), wgpu, wgpu:N, wgpu:cpu [default: the preset's run.device, else cpu]";
+pub const DEVICE_HELP: &str = "Where the network computes: cpu (the fast path on a CPU), or with a binary built with `--features gpu`: vulkan, vulkan:N (the N-th discrete GPU), vulkan:cpu (a software driver such as Mesa's lavapipe), wgpu, wgpu:N, wgpu:cpu; with `--features torch` (PyTorch linked in): torch (PyTorch's CPU kernels), torch:cuda:N (the N-th CUDA device; torch:cuda is 0) [default: the preset's run.device, else cpu]";
 
 /// `--device`, parsed by `cosmo::device::DeviceSpec`.
 #[derive(clap::Args, Clone, Copy, Debug, Default)]

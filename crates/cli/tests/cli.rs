@@ -1692,13 +1692,29 @@ fn a_gpu_device_needs_the_gpu_build() {
     assert!(run.join("last.json").is_file());
 }
 
-/// With `--features gpu` (CI: on lavapipe, `COSMO_TEST_DEVICE=vulkan:cpu`):
-/// the CLI trains on the device, and its checkpoint evaluates to the same
-/// scores on the CPU.
-#[cfg(feature = "gpu")]
+/// Without `--features torch` a LibTorch device is an error naming the
+/// feature and the PyTorch it links.
+#[cfg(not(feature = "torch"))]
+#[test]
+fn a_torch_device_needs_the_torch_build() {
+    fails(
+        &["info", "--model", "tiny", "--device", "torch:cuda"],
+        &["device `torch:cuda:0`", "--features torch", "PyTorch 2.9.0"],
+    );
+}
+
+/// With `--features gpu` (CI: on lavapipe, `COSMO_TEST_DEVICE=vulkan:cpu`)
+/// or `--features torch` (`COSMO_TEST_DEVICE=torch`): the CLI trains on the
+/// device, and its checkpoint evaluates to the same scores on the CPU.
+#[cfg(any(feature = "gpu", feature = "torch"))]
 #[test]
 fn train_on_the_gpu_then_evaluate_on_either_device() {
-    let device = std::env::var("COSMO_TEST_DEVICE").unwrap_or_else(|_| "vulkan:cpu".into());
+    let fallback = if cfg!(feature = "gpu") {
+        "vulkan:cpu"
+    } else {
+        "torch"
+    };
+    let device = std::env::var("COSMO_TEST_DEVICE").unwrap_or_else(|_| fallback.into());
     let info = |d: &str| ok(&["info", "--model", "tiny", "--json", "--device", d]).json_line();
     assert_eq!(info(&device)["parameters"], info("cpu")["parameters"]);
     let t = Tmp::new("device_train");

@@ -4,13 +4,17 @@
 //! and the fast path on a CPU. With the `gpu` cargo feature, `vulkan` and
 //! `wgpu` are adapters of burn's CubeCL backend; there the selective scan
 //! runs cosmo's CubeCL kernels (`crate::scan`) and the other fused ops run
-//! as burn's composed tensor ops (see [`fused_ops_apply`]).
+//! as burn's composed tensor ops (see [`fused_ops_apply`]). With the `torch`
+//! feature, `torch` and `torch:cuda:N` are burn's LibTorch backend, PyTorch's
+//! own CPU or CUDA kernels: every op of cosmo's runs there as composed
+//! tensor ops, the scan as its step-by-step oracle (`crate::scan::naive`).
 //!
 //! Spelled `cpu`, `vulkan`, `vulkan:N` (the N-th discrete GPU), `vulkan:cpu`
 //! (a software driver such as Mesa's lavapipe, which wgpu never picks by
 //! itself), and the same for `wgpu` (Vulkan, Metal or DX12, whichever the
 //! machine has). `vulkan` alone is wgpu's pick, a high-power GPU first, or
-//! what `CUBECL_WGPU_DEFAULT_DEVICE` names.
+//! what `CUBECL_WGPU_DEFAULT_DEVICE` names. `torch` is LibTorch on the CPU,
+//! `torch:cuda:N` the N-th CUDA device (`torch:cuda` is `torch:cuda:0`).
 
 use std::fmt;
 use std::str::FromStr;
@@ -39,16 +43,38 @@ pub enum DeviceSpec {
     Cpu,
     Vulkan(Adapter),
     Wgpu(Adapter),
+    /// burn's LibTorch backend.
+    Torch(TorchDevice),
+}
+
+/// Where LibTorch computes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TorchDevice {
+    Cpu,
+    /// The N-th CUDA device.
+    Cuda(usize),
 }
 
 /// What `--device` and `run.device` accept, for error messages and `--help`.
-pub const SPELLINGS: &str = "cpu, vulkan, vulkan:N, vulkan:cpu, wgpu, wgpu:N or wgpu:cpu";
+pub const SPELLINGS: &str =
+    "cpu, vulkan, vulkan:N, vulkan:cpu, wgpu, wgpu:N, wgpu:cpu, torch, torch:cuda or torch:cuda:N";
 
 impl FromStr for DeviceSpec {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
         let bad = || format!("unknown device `{s}`: expected {SPELLINGS}");
+        if let Some(rest) = s.strip_prefix("torch") {
+            let cuda = |n: &str| n.parse().map(|n| DeviceSpec::Torch(TorchDevice::Cuda(n)));
+            return match rest {
+                "" => Ok(DeviceSpec::Torch(TorchDevice::Cpu)),
+                ":cuda" => Ok(DeviceSpec::Torch(TorchDevice::Cuda(0))),
+                _ => rest
+                    .strip_prefix(":cuda:")
+                    .and_then(|n| cuda(n).ok())
+                    .ok_or_else(bad),
+            };
+        }
         let (api, adapter) = match s.split_once(':') {
             Some((api, a)) => (api, Some(a)),
             None => (s, None),
@@ -84,6 +110,8 @@ impl fmt::Display for DeviceSpec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let (api, adapter) = match self {
             DeviceSpec::Cpu => return f.write_str("cpu"),
+            DeviceSpec::Torch(TorchDevice::Cpu) => return f.write_str("torch"),
+            DeviceSpec::Torch(TorchDevice::Cuda(n)) => return write!(f, "torch:cuda:{n}"),
             DeviceSpec::Vulkan(a) => ("vulkan", a),
             DeviceSpec::Wgpu(a) => ("wgpu", a),
         };
@@ -111,52 +139,88 @@ impl DeviceSpec {
             spec: self.to_string(),
             detail,
         };
-        if self == DeviceSpec::Cpu {
-            return Ok(cpu());
-        }
-        #[cfg(feature = "gpu")]
-        {
-            gpu::open(self).map_err(err)
-        }
-        #[cfg(not(feature = "gpu"))]
-        {
-            Err(err(
-                "this binary was built without GPU support; rebuild with \
-                 `cargo build --release -p cosmo-cli --features gpu` (run time needs \
-                 libvulkan.so.1 and a Vulkan driver: Debian's libvulkan1 and \
-                 mesa-vulkan-drivers, or the GPU vendor's driver)"
-                    .into(),
-            ))
+        match self {
+            DeviceSpec::Cpu => Ok(cpu()),
+            DeviceSpec::Vulkan(_) | DeviceSpec::Wgpu(_) => {
+                #[cfg(feature = "gpu")]
+                {
+                    gpu::open(self).map_err(err)
+                }
+                #[cfg(not(feature = "gpu"))]
+                {
+                    Err(err(
+                        "this binary was built without GPU support; rebuild with \
+                         `cargo build --release -p cosmo-cli --features gpu` (run time needs \
+                         libvulkan.so.1 and a Vulkan driver: Debian's libvulkan1 and \
+                         mesa-vulkan-drivers, or the GPU vendor's driver)"
+                            .into(),
+                    ))
+                }
+            }
+            DeviceSpec::Torch(t) => {
+                #[cfg(feature = "torch")]
+                {
+                    torch::open(t).map_err(err)
+                }
+                #[cfg(not(feature = "torch"))]
+                {
+                    let _ = t;
+                    Err(err(
+                        "this binary was built without LibTorch; rebuild with PyTorch 2.9.0 \
+                         importable and `LIBTORCH_USE_PYTORCH=1 cargo build --release -p \
+                         cosmo-cli --features torch` (docs/gpu.md)"
+                            .into(),
+                    ))
+                }
+            }
         }
     }
 }
 
 /// Whether `device` is the CPU backend, whose fused kernels (cosmo's backend
 /// extensions) apply; elsewhere the same maths runs as composed tensor ops.
-/// Without the `gpu` feature Flex is the only backend compiled in.
+/// Without the `gpu` and `torch` features Flex is the only backend compiled in.
 #[inline]
 pub fn fused_ops_apply(device: &Device) -> bool {
-    #[cfg(feature = "gpu")]
+    #[cfg(any(feature = "gpu", feature = "torch"))]
     {
         matches!(
             device.as_dispatch().clone().inner(),
             burn::backend::DispatchDevice::Flex(_)
         )
     }
-    #[cfg(not(feature = "gpu"))]
+    #[cfg(not(any(feature = "gpu", feature = "torch")))]
     {
         let _ = device;
         true
     }
 }
 
-#[cfg(feature = "gpu")]
-mod gpu {
+/// Whether `device` is LibTorch's, which has none of cosmo's kernels.
+#[inline]
+pub fn is_torch(device: &Device) -> bool {
+    #[cfg(feature = "torch")]
+    {
+        matches!(
+            device.as_dispatch().clone().inner(),
+            burn::backend::DispatchDevice::LibTorch(_)
+        )
+    }
+    #[cfg(not(feature = "torch"))]
+    {
+        let _ = device;
+        false
+    }
+}
+
+/// Opening a device that is not the host's: a first computation, its panic
+/// (burn's backends open devices lazily and panic when there is none) made
+/// an error.
+#[cfg(any(feature = "gpu", feature = "torch"))]
+mod checked {
     use std::cell::Cell;
     use std::sync::Once;
 
-    use super::{Adapter, DeviceSpec};
-    use burn::backend::{WgpuBackend, WgpuDevice, WgpuDeviceKind};
     use burn::prelude::{Device, Tensor};
 
     thread_local!(static QUIET: Cell<bool> = const { Cell::new(false) });
@@ -180,21 +244,9 @@ mod gpu {
         r
     }
 
-    pub(super) fn open(spec: DeviceSpec) -> Result<Device, String> {
-        let kind = |a: Adapter| match a {
-            Adapter::Default => WgpuDeviceKind::DefaultDevice,
-            Adapter::Discrete(n) => WgpuDeviceKind::DiscreteGpu(n),
-            Adapter::Cpu => WgpuDeviceKind::Cpu,
-        };
-        // Pinned to Vulkan, with the shader compiler the build has (WGSL
-        // through naga; cubecl's SPIR-V with `gpu-spirv`).
-        let device = match spec {
-            DeviceSpec::Cpu => return Ok(super::cpu()),
-            DeviceSpec::Vulkan(a) => Device::new(WgpuDevice::new(kind(a)).on(WgpuBackend::Vulkan)),
-            DeviceSpec::Wgpu(a) => Device::new(WgpuDevice::new(kind(a)).on(WgpuBackend::Auto)),
-        };
-        // cubecl opens the adapter lazily and panics when there is none;
-        // the probe turns that into an error, without the panic's report.
+    /// `device` once it has computed 1 + 2; else an error, the panic's
+    /// reason followed by `hint`.
+    pub(super) fn probed(device: Device, hint: &str) -> Result<Device, String> {
         let probe = quietly(|| {
             Tensor::<1>::from_floats([1.0, 2.0], &device)
                 .sum()
@@ -209,17 +261,73 @@ mod gpu {
                     .map(String::as_str)
                     .or_else(|| p.downcast_ref::<&str>().copied())
                     .unwrap_or("no reason given");
-                Err(format!(
-                    "no such adapter ({why}); check `vulkaninfo --summary` (Debian: \
-                     vulkan-tools), that libvulkan1 and a driver are installed, and for a \
-                     software driver name it: {}:cpu",
-                    match spec {
-                        DeviceSpec::Wgpu(_) => "wgpu",
-                        _ => "vulkan",
-                    }
-                ))
+                // LibTorch's errors carry a C++ backtrace after their first
+                // line (escaped when the panic printed the error with `{:?}`).
+                let why = why.lines().next().unwrap_or(why);
+                let why = why.split("\\n").next().unwrap_or(why);
+                Err(format!("no such device ({why}); {hint}"))
             }
         }
+    }
+}
+
+#[cfg(feature = "gpu")]
+mod gpu {
+    use super::{Adapter, DeviceSpec};
+    use burn::backend::{WgpuBackend, WgpuDevice, WgpuDeviceKind};
+    use burn::prelude::Device;
+
+    pub(super) fn open(spec: DeviceSpec) -> Result<Device, String> {
+        let kind = |a: Adapter| match a {
+            Adapter::Default => WgpuDeviceKind::DefaultDevice,
+            Adapter::Discrete(n) => WgpuDeviceKind::DiscreteGpu(n),
+            Adapter::Cpu => WgpuDeviceKind::Cpu,
+        };
+        // Pinned to Vulkan, with the shader compiler the build has (WGSL
+        // through naga; cubecl's SPIR-V with `gpu-spirv`).
+        let (device, api) = match spec {
+            DeviceSpec::Vulkan(a) => (
+                Device::new(WgpuDevice::new(kind(a)).on(WgpuBackend::Vulkan)),
+                "vulkan",
+            ),
+            DeviceSpec::Wgpu(a) => (
+                Device::new(WgpuDevice::new(kind(a)).on(WgpuBackend::Auto)),
+                "wgpu",
+            ),
+            other => unreachable!("{other} is not a wgpu device"),
+        };
+        super::checked::probed(
+            device,
+            &format!(
+                "check `vulkaninfo --summary` (Debian: vulkan-tools), that libvulkan1 and a \
+                 driver are installed, and for a software driver name it: {api}:cpu"
+            ),
+        )
+    }
+}
+
+#[cfg(feature = "torch")]
+mod torch {
+    use super::TorchDevice;
+    use burn::prelude::Device;
+
+    // burn 0.22 marks its LibTorch backend deprecated in favour of CubeCL's;
+    // it is kept here as the CUDA route for machines without Vulkan.
+    #[allow(deprecated)]
+    pub(super) fn open(t: TorchDevice) -> Result<Device, String> {
+        let (device, hint) = match t {
+            TorchDevice::Cpu => (
+                Device::libtorch(),
+                "the PyTorch this binary was built against must still be installed",
+            ),
+            TorchDevice::Cuda(n) => (
+                Device::libtorch_cuda(n),
+                "the PyTorch linked in must be a CUDA build (`python -c 'import torch; \
+                 print(torch.cuda.device_count())'` counts the devices it sees) and the \
+                 NVIDIA driver must be loaded",
+            ),
+        };
+        super::checked::probed(device, hint)
     }
 }
 
@@ -238,6 +346,9 @@ mod tests {
             "wgpu",
             "wgpu:1",
             "wgpu:cpu",
+            "torch",
+            "torch:cuda:0",
+            "torch:cuda:3",
         ] {
             let d: DeviceSpec = s.parse().unwrap();
             assert_eq!(d.to_string(), s);
@@ -246,7 +357,23 @@ mod tests {
             "vulkan:2".parse::<DeviceSpec>(),
             Ok(DeviceSpec::Vulkan(Adapter::Discrete(2)))
         );
-        for s in ["cuda", "cpu:0", "vulkan:x", "", "wgpu:-1"] {
+        assert_eq!(
+            "torch:cuda".parse::<DeviceSpec>(),
+            Ok(DeviceSpec::Torch(TorchDevice::Cuda(0)))
+        );
+        for s in [
+            "cuda",
+            "cpu:0",
+            "vulkan:x",
+            "",
+            "wgpu:-1",
+            "torchx",
+            "torch:",
+            "torch:cpu",
+            "torch:cuda:",
+            "torch:cuda:x",
+            "torch:cuda:1:2",
+        ] {
             let e = s.parse::<DeviceSpec>().unwrap_err();
             assert!(
                 e.contains(SPELLINGS) && e.contains(&format!("`{s}`")),
@@ -266,5 +393,22 @@ mod tests {
             assert!(e.contains(want), "{e}");
         }
         assert!(DeviceSpec::Cpu.open().is_ok());
+    }
+
+    #[cfg(not(feature = "torch"))]
+    #[test]
+    fn a_torch_device_without_the_feature_names_the_feature_and_pytorch() {
+        let e = DeviceSpec::Torch(TorchDevice::Cuda(1))
+            .open()
+            .unwrap_err()
+            .to_string();
+        for want in [
+            "torch:cuda:1",
+            "--features torch",
+            "LIBTORCH_USE_PYTORCH=1",
+            "2.9.0",
+        ] {
+            assert!(e.contains(want), "{e}");
+        }
     }
 }

@@ -1,17 +1,21 @@
-//! The GPU path (`--features gpu`) against the CPU one: every fused op, the
-//! selective scan (values and all gradients), the whole model's outputs and
-//! gradients, a short training run, data-parallel shares on both devices
-//! and checkpoints moved between devices. On the CPU the fused kernels run;
-//! on the GPU the scan's CubeCL kernels and burn's composed ops do, so the
-//! CPU kernels are the GPU path's oracle and the other way round.
+//! The GPU path (`--features gpu`) or LibTorch's (`--features torch`)
+//! against the CPU one: every fused op, the selective scan (values and all
+//! gradients), the whole model's outputs and gradients, a short training
+//! run, data-parallel shares on both devices and checkpoints moved between
+//! devices. On the CPU the fused kernels run; on the GPU the scan's CubeCL
+//! kernels and burn's composed ops do, on LibTorch composed ops only (the
+//! scan step by step), so the CPU kernels are the other path's oracle and
+//! the other way round.
 //!
-//! The device is `COSMO_TEST_DEVICE` (default `vulkan:cpu`, Mesa's lavapipe:
-//! what CI runs); shapes are small because lavapipe is slow.
+//! The device is `COSMO_TEST_DEVICE` (default `vulkan:cpu`, Mesa's lavapipe,
+//! what CI runs; `torch` in a build with `torch` only); shapes are small
+//! because lavapipe is slow.
 //!
 //! ```text
 //! COSMO_TEST_DEVICE=vulkan:cpu cargo test -p cosmo --features gpu --test gpu
+//! COSMO_TEST_DEVICE=torch cargo test -p cosmo --features torch --test gpu
 //! ```
-#![cfg(feature = "gpu")]
+#![cfg(any(feature = "gpu", feature = "torch"))]
 
 use std::path::{Path, PathBuf};
 
@@ -42,7 +46,12 @@ fn alone() -> std::sync::MutexGuard<'static, ()> {
 }
 
 fn gpu_spec() -> DeviceSpec {
-    let s = std::env::var("COSMO_TEST_DEVICE").unwrap_or_else(|_| "vulkan:cpu".into());
+    let fallback = if cfg!(feature = "gpu") {
+        "vulkan:cpu"
+    } else {
+        "torch"
+    };
+    let s = std::env::var("COSMO_TEST_DEVICE").unwrap_or_else(|_| fallback.into());
     s.parse()
         .unwrap_or_else(|e| panic!("COSMO_TEST_DEVICE: {e}"))
 }

@@ -188,7 +188,7 @@ fn run_counts_outside_their_range_are_refused() {
         ),
         (
             "[run]\ndevices = [\"cpu\", \"gpu\"]",
-            "r.toml: key `run.devices`: unknown device `gpu`: expected cpu, vulkan, vulkan:N, vulkan:cpu, wgpu, wgpu:N or wgpu:cpu",
+            "r.toml: key `run.devices`: unknown device `gpu`: expected cpu, vulkan, vulkan:N, vulkan:cpu, wgpu, wgpu:N, wgpu:cpu, torch, torch:cuda or torch:cuda:N",
         ),
     ] {
         assert_eq!(run_err(text), want, "{text}");

@@ -16,10 +16,11 @@
 //!
 //! f32 tensors run the fused kernels ([`ScanBackend`], with a hand-written
 //! backward under `Autodiff`): the CPU ones for Flex, and with the `gpu`
-//! feature CubeCL ones on the GPU backend (`cube`); other dtypes run
-//! [`naive`], the tensor-op oracle. burn 0.22's `Tensor<D>` carries
-//! its backend at run time, so these functions take plain `Tensor<D>`; the
-//! backend bound lives on [`ScanBackend`] (routed by `Dispatch`).
+//! feature CubeCL ones on the GPU backend (`cube`); other dtypes, and
+//! LibTorch's tensors (the `torch` feature), run [`naive`], the tensor-op
+//! oracle. burn 0.22's `Tensor<D>` carries its backend at run time, so these
+//! functions take plain `Tensor<D>`; the backend bound lives on
+//! [`ScanBackend`] (routed by `Dispatch`).
 //! The CPU kernels flush values below 1e-30 to zero (decayed states would
 //! otherwise hit slow denormals); results differ from exact by < 1e-30.
 
@@ -35,9 +36,10 @@ use burn::backend::Dispatch;
 use burn::prelude::*;
 use burn::tensor::DType;
 
-/// The fused kernels apply: f32 tensors (every backend compiled in has them).
-fn fusable(ts: &[DType]) -> bool {
-    ts.iter().all(|&d| d == DType::F32)
+/// The fused kernels apply: f32 tensors on a backend with them (all but
+/// LibTorch).
+fn fusable(device: &Device, ts: &[DType]) -> bool {
+    !crate::device::is_torch(device) && ts.iter().all(|&d| d == DType::F32)
 }
 
 /// Selective scan: returns y, [batch, T, E]. See the module docs.
@@ -49,14 +51,17 @@ pub fn selective_scan(
     c: Tensor<3>,
     d: Tensor<1>,
 ) -> Tensor<3> {
-    if !fusable(&[
-        u.dtype(),
-        delta.dtype(),
-        a.dtype(),
-        b.dtype(),
-        c.dtype(),
-        d.dtype(),
-    ]) {
+    if !fusable(
+        &u.device(),
+        &[
+            u.dtype(),
+            delta.dtype(),
+            a.dtype(),
+            b.dtype(),
+            c.dtype(),
+            d.dtype(),
+        ],
+    ) {
         return naive::selective_scan(u, delta, a, b, c, d);
     }
     Tensor::from_dispatch(Dispatch::fused_selective_scan(
@@ -77,7 +82,10 @@ pub fn selective_scan_final_state(
     a: Tensor<2>,
     b: Tensor<3>,
 ) -> Tensor<3> {
-    if !fusable(&[u.dtype(), delta.dtype(), a.dtype(), b.dtype()]) {
+    if !fusable(
+        &u.device(),
+        &[u.dtype(), delta.dtype(), a.dtype(), b.dtype()],
+    ) {
         return naive::selective_scan_final_state(u, delta, a, b);
     }
     Tensor::from_dispatch(Dispatch::fused_selective_scan_final_state(
