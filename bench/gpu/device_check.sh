@@ -29,6 +29,9 @@ for deb in .gpu/deb/*.deb; do
     [ -e "$deb" ] && dpkg -x "$deb" /
 done
 ldconfig 2>/dev/null
+# Where the loader finds no NVIDIA driver by itself (the device tool's notes).
+icd=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
+[ -z "${VK_DRIVER_FILES:-}" ] && [ -f "$icd" ] && export VK_DRIVER_FILES="$icd"
 bin=.gpu/cosmo
 [ -x "$bin" ] || { [ -f .gpu/cosmo.xz ] && xz -dkf .gpu/cosmo.xz; }
 [ -x "$bin" ] || bin=target/release/cosmo
@@ -56,18 +59,19 @@ say "== machine"
   nproc; "$bin" --version; } 2>&1 | tee -a "$log"
 python3 -c "import torch; print('torch', torch.__version__, 'cuda', torch.cuda.is_available())" 2>&1 | tee -a "$log"
 
-# Each step is bounded so that the whole run stays under 8 minutes, which
+# Each step is bounded so that the whole run takes at most 8 minutes, which
 # leaves a lease of 15 room for the start and one rerun.
 paper=configs/bench_paper_synth.toml
-duet="$out/.bench_paper_duet.toml"
+duet=$(mktemp --suffix=.toml)
+trap 'rm -f "$duet"' EXIT
 sed -e 's/^preset = "cosmo"/preset = "duet"/' -e 's/^name = "bench_paper"/name = "bench_paper_duet"/' \
     "$paper" >"$duet"
 step open 30 "$bin" info --model cosmo --device "$device" --json
 step bench_device 100 "$bin" bench --device "$device" --reps 20 --train-reps 5 --json
 step bench_cpu 60 "$bin" bench --device cpu --reps 10 --train-reps 2 --json
 step train_b8 50 "$bin" bench train --config "$paper" --device "$device" --batch 8 --steps 10 --json
-step train_b32 70 "$bin" bench train --config "$paper" --device "$device" --batch 32 --steps 10 --json
-step duet_train_b8 50 "$bin" bench train --config "$duet" --device "$device" --batch 8 --steps 10 --json
+step train_b32 70 "$bin" bench train --config "$paper" --device "$device" --batch 32 --steps 5 --json
+step duet_train_b8 70 "$bin" bench train --config "$duet" --device "$device" --batch 8 --steps 5 --json
 if python3 -c "import torch, safetensors, numpy; assert torch.cuda.is_available()" 2>/dev/null; then
     step vs_torch_cuda 100 python3 bench/torch/compare.py --cosmo "$bin" --device cuda \
         --cosmo-device "$device" --reps 20 --train-reps 5
