@@ -17,7 +17,7 @@
 //! ```
 #![cfg(any(feature = "gpu", feature = "torch"))]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::nn::{LayerNormConfig, LinearConfig};
@@ -27,12 +27,12 @@ use cosmo::config::NavModelConfig;
 use cosmo::device::{cpu, DeviceSpec};
 use cosmo::model::NavModel;
 use cosmo::train::evaluate::EvalResult;
-use cosmo::train::run::{eval_checkpoint, prepare, train, RunOptions};
+use cosmo::train::run::{eval_checkpoint, prepare, train};
 use cosmo::train::runconfig::RunConfig;
 use cosmo::{fused, probe, scan};
 
 mod common;
-use common::{checkpoint_weights, losses, max_abs_diff};
+use common::{checkpoint_weights, checkpointed, losses, max_abs_diff, Tmp};
 
 const TOL: f32 = 1e-4;
 
@@ -377,12 +377,6 @@ optim = {{ lr = 1e-3, warmup = 1, weight_decay = 0.01, grad_clip = 1.0 }}
     RunConfig::from_toml_str(&text, "gpu.toml").unwrap()
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("cosmo_gpu_{name}_{}", std::process::id()));
-    std::fs::remove_dir_all(&d).ok();
-    d
-}
-
 fn assert_same_eval(what: &str, a: &EvalResult, b: &EvalResult) {
     assert_eq!(
         a.predictions, b.predictions,
@@ -401,19 +395,16 @@ fn assert_same_eval(what: &str, a: &EvalResult, b: &EvalResult) {
 #[test]
 fn training_on_the_gpu_gives_the_cpu_losses_and_checkpoints_cross_devices() {
     let _one = alone();
-    let (dc, dg) = (tmp("cpu"), tmp("gpu"));
-    let opts = RunOptions {
-        quiet: true,
-        no_checkpoints: false,
-        ..RunOptions::scratch()
-    };
+    let (tc, tg) = (Tmp::new("gpu_cpu"), Tmp::new("gpu_gpu"));
+    let (dc, dg) = (&tc.0, &tg.0);
+    let opts = checkpointed(false, None);
     let mut outcomes = Vec::new();
-    for (dir, spec) in [(&dc, DeviceSpec::Cpu), (&dg, gpu_spec())] {
+    for (dir, spec) in [(dc, DeviceSpec::Cpu), (dg, gpu_spec())] {
         let (cfg, data) = prepare(&run_config(dir, spec)).unwrap();
         let out = train(&cfg, &data, &opts).unwrap();
         outcomes.push((cfg, data, out));
     }
-    let (lc, lg) = (losses(&dc), losses(&dg));
+    let (lc, lg) = (losses(dc), losses(dg));
     assert_eq!(lc.len(), 6, "2 pretraining and 4 fine-tuning steps: {lc:?}");
     for ((pc, sc, c), (pg, sg, g)) in lc.iter().zip(&lg) {
         assert_eq!((pc, sc), (pg, sg));
@@ -429,7 +420,7 @@ fn training_on_the_gpu_gives_the_cpu_losses_and_checkpoints_cross_devices() {
     // validations did.
     let (cfg_gpu, _, out_gpu) = outcomes.pop().unwrap();
     let (cfg_cpu, data, out_cpu) = outcomes.pop().unwrap();
-    for (what, dir, own) in [("GPU run", &dg, &out_gpu), ("CPU run", &dc, &out_cpu)] {
+    for (what, dir, own) in [("GPU run", dg, &out_gpu), ("CPU run", dc, &out_cpu)] {
         let base = dir.join("last");
         let here = eval_checkpoint(&cfg_cpu, &data, &base, "val_unseen").unwrap();
         let there = eval_checkpoint(&cfg_gpu, &data, &base, "val_unseen").unwrap();
@@ -447,8 +438,6 @@ fn training_on_the_gpu_gives_the_cpu_losses_and_checkpoints_cross_devices() {
         checkpoint_weights(&last, &cpu()),
         checkpoint_weights(&last, &gpu())
     );
-    std::fs::remove_dir_all(&dc).ok();
-    std::fs::remove_dir_all(&dg).ok();
 }
 
 /// Data-parallel training with one share on the GPU (second, then first,
@@ -463,18 +452,13 @@ fn data_parallel_shares_on_the_cpu_and_the_gpu_give_the_all_cpu_losses() {
         ("dp_cpu_gpu", [DeviceSpec::Cpu, gpu_spec()]),
         ("dp_gpu_cpu", [gpu_spec(), DeviceSpec::Cpu]),
     ] {
-        let dir = tmp(name);
-        let mut cfg = run_config(&dir, devices[0]);
+        let dir = Tmp::new(&format!("gpu_{name}"));
+        let mut cfg = run_config(&dir.0, devices[0]);
         cfg.run.devices = devices.to_vec();
         cfg.check().unwrap();
         let (cfg, data) = prepare(&cfg).unwrap();
-        let opts = RunOptions {
-            no_checkpoints: false,
-            ..RunOptions::scratch()
-        };
-        train(&cfg, &data, &opts).unwrap();
-        runs.push((name, losses(&dir)));
-        std::fs::remove_dir_all(&dir).ok();
+        train(&cfg, &data, &checkpointed(false, None)).unwrap();
+        runs.push((name, losses(&dir.0)));
     }
     let (_, want) = &runs[0];
     assert_eq!(

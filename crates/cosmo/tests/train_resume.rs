@@ -2,24 +2,18 @@
 //! gives the same per-step losses and the same final weights as a run that
 //! was never interrupted; damaged or foreign checkpoints are refused.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use cosmo::train::checkpoint;
 use cosmo::train::log::JsonlLog;
 use cosmo::train::run::{prepare, train};
 
 mod common;
-use common::{checkpoint_weights, checkpointed as opts, max_abs_diff, tiny_run as config};
+use common::{checkpoint_weights, checkpointed as opts, max_abs_diff, tiny_run as config, Tmp};
 
 /// Model init draws from burn's process-wide RNG: tests in this file run
 /// one at a time so that one test's draws never interleave with another's.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("cosmo_resume_{name}_{}", std::process::id()));
-    std::fs::remove_dir_all(&d).ok();
-    d
-}
 
 fn finetune_losses(dir: &Path) -> Vec<(u64, f64)> {
     JsonlLog::read(&dir.join("log.jsonl"))
@@ -32,12 +26,13 @@ fn finetune_losses(dir: &Path) -> Vec<(u64, f64)> {
 #[test]
 fn killed_and_resumed_run_matches_uninterrupted_run() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let (a, b) = (tmp("a"), tmp("b"));
-    let (cfg_a, data_a) = prepare(&config(&a)).unwrap();
+    let (ta, tb) = (Tmp::new("resume_a"), Tmp::new("resume_b"));
+    let (a, b) = (&ta.0, &tb.0);
+    let (cfg_a, data_a) = prepare(&config(a)).unwrap();
     let full = train(&cfg_a, &data_a, &opts(false, None)).unwrap();
     assert_eq!(full.finetune.losses.len(), 6);
 
-    let (cfg_b, data_b) = prepare(&config(&b)).unwrap();
+    let (cfg_b, data_b) = prepare(&config(b)).unwrap();
     let first = train(&cfg_b, &data_b, &opts(false, Some(4))).unwrap();
     assert_eq!(first.finetune.losses.len(), 4);
     // Progress past the last periodic checkpoint (step 3) is logged but lost
@@ -46,7 +41,7 @@ fn killed_and_resumed_run_matches_uninterrupted_run() {
     assert_eq!(resumed.finetune.resumed_from, Some(4));
     assert_eq!(resumed.finetune.losses.len(), 2);
 
-    let (la, lb) = (finetune_losses(&a), finetune_losses(&b));
+    let (la, lb) = (finetune_losses(a), finetune_losses(b));
     assert_eq!(la.len(), 6);
     assert_eq!(
         lb.iter().map(|x| x.0).collect::<Vec<_>>(),
@@ -61,28 +56,27 @@ fn killed_and_resumed_run_matches_uninterrupted_run() {
         );
     }
     // The safetensors bytes may differ in metadata; the weights may not.
-    let device = cosmo::burn::prelude::Device::default();
+    let device = cosmo::device::cpu();
     let (wa, wb) = (
         checkpoint_weights(&a.join("last"), &device),
         checkpoint_weights(&b.join("last"), &device),
     );
     let worst = max_abs_diff(&wa, &wb);
     assert!(worst <= 1e-6, "final weights differ by up to {worst}");
-    std::fs::remove_dir_all(&a).ok();
-    std::fs::remove_dir_all(&b).ok();
 }
 
 #[test]
 fn damaged_and_foreign_checkpoints_are_refused() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let d = tmp("bad");
-    let (cfg, data) = prepare(&config(&d)).unwrap();
+    let dir = Tmp::new("resume_bad");
+    let d = &dir.0;
+    let (cfg, data) = prepare(&config(d)).unwrap();
     let mut short = cfg.clone();
     short.finetune.steps = 1;
     short.pretrain.steps = 0;
     train(&short, &data, &opts(false, None)).unwrap();
     let base = d.join("last");
-    let device = cosmo::burn::prelude::Device::default();
+    let device = cosmo::device::cpu();
     assert!(checkpoint::load_nav(&base, Some(&cfg.model), &device).is_ok());
 
     // A different model config is refused, naming the differing key.
@@ -134,5 +128,4 @@ fn damaged_and_foreign_checkpoints_are_refused() {
         .expect("truncated manifest refused")
         .to_string();
     assert!(e.contains("truncated"), "{e}");
-    std::fs::remove_dir_all(&d).ok();
 }
