@@ -32,13 +32,16 @@ fn check_out(out: &Path, force: bool) -> PyResult<()> {
 }
 
 /// `{split: value}` for the four splits, in order.
+/// `{split: f(split)}` over the splits the folder holds (train_aug only
+/// when the world has augmented paths).
 fn per_split<'py, T: IntoPyObject<'py>>(
     py: Python<'py>,
+    s: &WriteSummary,
     f: impl Fn(Split) -> T,
 ) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    for sp in vln::synth::SPLITS {
-        d.set_item(sp.name(), f(sp))?;
+    for (sp, _) in &s.r2r {
+        d.set_item(sp.name(), f(*sp))?;
     }
     Ok(d)
 }
@@ -49,13 +52,13 @@ fn summary<'py>(py: Python<'py>, out: &Path, s: &WriteSummary) -> PyResult<Bound
     let annotations = PyDict::new(py);
     annotations.set_item(
         "r2r",
-        per_split(py, |sp| {
+        per_split(py, s, |sp| {
             out.join("R2R").join(format!("R2R_{}.json", sp.name()))
         })?,
     )?;
     annotations.set_item(
         "reverie",
-        per_split(py, |sp| {
+        per_split(py, s, |sp| {
             out.join("REVERIE")
                 .join(format!("REVERIE_{}.json", sp.name()))
         })?,
@@ -67,8 +70,8 @@ fn summary<'py>(py: Python<'py>, out: &Path, s: &WriteSummary) -> PyResult<Bound
     d.set_item("out", out)?;
     d.set_item("scans", s.scans)?;
     d.set_item("viewpoints", s.viewpoints)?;
-    d.set_item("r2r", per_split(py, |sp| count(&s.r2r, sp))?)?;
-    d.set_item("reverie", per_split(py, |sp| count(&s.reverie, sp))?)?;
+    d.set_item("r2r", per_split(py, s, |sp| count(&s.r2r, sp))?)?;
+    d.set_item("reverie", per_split(py, s, |sp| count(&s.reverie, sp))?)?;
     d.set_item("connectivity", out.join("connectivity"))?;
     d.set_item("annotations", annotations)?;
     d.set_item("bboxes", out.join("REVERIE").join("BBox"))?;
@@ -99,6 +102,9 @@ fn summary<'py>(py: Python<'py>, out: &Path, s: &WriteSummary) -> PyResult<Bound
 ///     vocab: a BERT ``vocab.txt``; when given every item also carries DUET's
 ///         ``instr_encodings``. None writes instructions only.
 ///     force: write into a non-empty folder.
+///     aug_paths: augmented paths per training house in a ``train_aug`` split
+///         (pretraining's extra data, ``pretrain.splits``); 0 writes none.
+///     aug_houses: extra houses whose paths are in ``train_aug`` only.
 ///
 /// Returns:
 ///     A dict: ``out``, ``scans``, ``viewpoints``, ``r2r`` and ``reverie``
@@ -110,7 +116,8 @@ fn summary<'py>(py: Python<'py>, out: &Path, s: &WriteSummary) -> PyResult<Bound
 /// Raises:
 ///     FileExistsError: ``out`` is not empty and ``force`` is False.
 ///     NotADirectoryError: ``out`` is a file.
-///     ValueError: a feature width the files cannot hold.
+///     ValueError: a feature width the files cannot hold, or ``aug_houses``
+///         without ``aug_paths``.
 ///     FileNotFoundError: ``vocab`` does not exist.
 ///
 /// Example::
@@ -120,7 +127,8 @@ fn summary<'py>(py: Python<'py>, out: &Path, s: &WriteSummary) -> PyResult<Bound
 #[pyfunction]
 #[pyo3(signature = (
     out, houses = 60, seed = 0, feature_dim = 768, logit_dim = 1000,
-    train_paths = 30, unseen_paths = 20, vocab = None, force = false
+    train_paths = 30, unseen_paths = 20, vocab = None, force = false,
+    aug_paths = 0, aug_houses = 0
 ))]
 #[allow(clippy::too_many_arguments)]
 fn synth<'py>(
@@ -134,7 +142,15 @@ fn synth<'py>(
     unseen_paths: usize,
     vocab: Option<PathBuf>,
     force: bool,
+    aug_paths: usize,
+    aug_houses: usize,
 ) -> Result<Bound<'py, PyDict>> {
+    if aug_houses > 0 && aug_paths == 0 {
+        return Err(PyValueError::new_err(format!(
+            "aug_houses={aug_houses} needs aug_paths > 0: its houses would hold no paths"
+        ))
+        .into());
+    }
     if feature_dim != FEAT_DIM || !(logit_dim == 0 || logit_dim == LOGIT_DIM) {
         return Err(PyValueError::new_err(format!(
             "feature_dim={feature_dim}, logit_dim={logit_dim}: feature files hold {FEAT_DIM} \
@@ -150,6 +166,8 @@ fn synth<'py>(
         logit_dim,
         train_paths,
         unseen_paths,
+        aug_houses,
+        aug_paths,
         ..SynthConfig::default()
     };
     let written = py.detach(|| -> vln::Result<WriteSummary> {

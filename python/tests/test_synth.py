@@ -99,6 +99,40 @@ class TestSynth:
         mine = cosmo.synth(tmp_path / "py", vocab=VOCAB, **ARGS)
         assert tree(mine["out"]) == tree(cli_out)
 
+    def test_augmented_paths_are_a_train_aug_split(self, world, tmp_path):
+        # The same world plus train_aug: the other files unchanged, the CLI's
+        # files byte for byte when COSMO_CLI is given.
+        assert "train_aug" not in world["r2r"]
+        aug = cosmo.synth(tmp_path / "aug", aug_paths=2, aug_houses=1, **ARGS)
+        out = aug["out"]
+        assert aug["scans"] == 4
+        for task, folder in [("r2r", "R2R"), ("reverie", "REVERIE")]:
+            f = aug["annotations"][task]["train_aug"]
+            assert f == out / folder / f"{folder}_train_aug.json"
+            items = json.loads(f.read_text())
+            assert aug[task]["train_aug"] == len(items) > 0
+            assert {s: aug[task][s] for s in SPLITS} == {s: world[task][s] for s in SPLITS}
+        base, more = tree(world["out"]), tree(out)
+        for folder in ["R2R", "REVERIE"]:
+            for split in SPLITS:
+                name = Path(folder) / f"{folder}_{split}.json"
+                assert more[name] == base[name], name
+        config = json.loads((out / "synth.json").read_text())
+        assert (config["aug_paths"], config["aug_houses"]) == (2, 1)
+        exe = os.environ.get("COSMO_CLI")
+        if exe and Path(exe).is_file():
+            cli_out = tmp_path / "cli"
+            done = subprocess.run(
+                [exe, "synth", "--out", str(cli_out), "--houses", "3", "--seed", "7",
+                 "--train-paths", "2", "--unseen-paths", "3", "--aug-paths", "2",
+                 "--aug-houses", "1", "--vocab", "/nonexistent"],
+                capture_output=True, text=True, timeout=300,
+            )
+            assert done.returncode == 0, done.stderr
+            assert tree(cli_out) == more
+        with pytest.raises(ValueError, match="aug_houses=1 needs aug_paths > 0"):
+            cosmo.synth(tmp_path / "bad", aug_houses=1, **ARGS)
+
     def test_empty_existing_folder_is_used(self, tmp_path):
         out = tmp_path / "empty"
         out.mkdir()

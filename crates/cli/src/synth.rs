@@ -39,6 +39,13 @@ pub struct Args {
     /// Paths per unseen house (val_unseen, test).
     #[arg(long, default_value_t = 20)]
     unseen_paths: usize,
+    /// Augmented paths (the `train_aug` split, for `pretrain.splits`) per
+    /// training house and per --aug-houses house; 0 writes no train_aug.
+    #[arg(long, default_value_t = 0)]
+    aug_paths: usize,
+    /// Extra houses whose paths go to train_aug only (needs --aug-paths).
+    #[arg(long, default_value_t = 0)]
+    aug_houses: usize,
     /// Print dataset statistics next to the real data's.
     #[arg(long)]
     stats: bool,
@@ -71,6 +78,12 @@ fn check_out(out: &Path, force: bool) -> anyhow::Result<()> {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
+    if a.aug_houses > 0 && a.aug_paths == 0 {
+        bail!(
+            "--aug-houses {} needs --aug-paths > 0: its houses would hold no paths",
+            a.aug_houses
+        );
+    }
     check_out(&a.out, a.force)?;
     let cfg = SynthConfig {
         seed: a.seed,
@@ -79,6 +92,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         logit_dim: a.logit_dim,
         train_paths: a.train_paths,
         unseen_paths: a.unseen_paths,
+        aug_houses: a.aug_houses,
+        aug_paths: a.aug_paths,
         ..SynthConfig::default()
     };
     let t = std::time::Instant::now();

@@ -266,7 +266,10 @@ fn every_experiment_file_reads_and_its_variants_differ() {
             "ablations.toml",
             "data_parallel.toml",
             "pano_order.toml",
-            "pretraining.toml"
+            "pretraining.toml",
+            "pretraining_aug.toml",
+            "pretraining_few_houses.toml",
+            "pretraining_tasks.toml"
         ]
     );
     for f in &files {
@@ -318,6 +321,56 @@ fn every_experiment_file_reads_and_its_variants_differ() {
         })
         .collect();
     assert_eq!(phases, [(0, 0.4, 1700), (400, 0.4, 1700), (400, 0.0, 1700)]);
+    // The same augmented world in every cell; which phase draws from it.
+    let aug = Experiment::from_file(&dir.join("pretraining_aug.toml")).unwrap();
+    let train = vec!["train".to_string()];
+    let both = vec!["train".to_string(), "train_aug".to_string()];
+    let pools: Vec<(u64, &[String], &[String])> = aug
+        .variants
+        .iter()
+        .map(|v| {
+            let c = &v.config;
+            assert_eq!((c.data.synth.aug_houses, c.data.synth.aug_paths), (200, 20));
+            assert_eq!(c.data.synth, aug.variants[0].config.data.synth);
+            (
+                c.pretrain.steps,
+                &c.pretrain.splits[..],
+                &c.finetune.splits[..],
+            )
+        })
+        .collect();
+    assert_eq!(
+        pools,
+        [
+            (0, &train[..], &train[..]),
+            (400, &both[..], &train[..]),
+            (0, &train[..], &both[..])
+        ]
+    );
+    // The same with 40 training houses: 100 houses, 30 + 30 held out.
+    let few = Experiment::from_file(&dir.join("pretraining_few_houses.toml")).unwrap();
+    let (a, b) = (&few.variants[0].config, &few.variants[1].config);
+    let splits = vln::synth::house_splits(&a.data.synth.to_synth());
+    let count = |s: vln::synth::Split| splits.iter().filter(|x| **x == s).count();
+    use vln::synth::Split::*;
+    assert_eq!(
+        [Train, ValUnseen, Test, TrainAug].map(count),
+        [40, 30, 30, 200]
+    );
+    assert_eq!((a.pretrain.steps, b.pretrain.steps), (0, 400));
+    assert_eq!(b.pretrain.splits, both);
+    let mut same = b.clone();
+    same.pretrain.steps = 0;
+    same.pretrain.splits = train.clone();
+    assert_eq!(&same, a);
+    // pretrain_aug with one task each: the same cells but for the mix.
+    let tasks = Experiment::from_file(&dir.join("pretraining_tasks.toml")).unwrap();
+    for (v, mix) in tasks.variants.iter().zip([[0.0, 4.0], [1.0, 0.0]]) {
+        let mut same = v.config.clone();
+        assert_eq!([same.pretrain.mlm, same.pretrain.sap], mix);
+        (same.pretrain.mlm, same.pretrain.sap) = (1.0, 4.0);
+        assert_eq!(same, aug.variants[1].config, "{}", v.name);
+    }
     let order = Experiment::from_file(&dir.join("pano_order.toml")).unwrap();
     let orders: Vec<PanoOrder> = order
         .variants

@@ -277,6 +277,56 @@ fn eval_splits_are_splits_with_ground_truth() {
 }
 
 #[test]
+fn training_splits_are_named_splits_the_world_has() {
+    for (phase, splits, want) in [
+        ("pretrain", "[]", "[]: expected at least one split to draw batches from, e.g. [\"train\"]"),
+        ("finetune", r#"["train", "train"]"#, "`train` is listed twice"),
+        ("finetune", r#"["test"]"#, "`test` has no ground-truth paths to train on"),
+        (
+            "pretrain",
+            r#"["../x"]"#,
+            "`../x`: expected a split name (letters, digits, `_`, `-`), as in R2R_<split>.json",
+        ),
+        (
+            "pretrain",
+            r#"["train", "train_aug"]"#,
+            "`train_aug` is empty in this world: set data.synth.aug_paths > 0 (and data.synth.aug_houses for houses of its own)",
+        ),
+    ] {
+        assert_eq!(
+            run_err(&format!("[{phase}]\nsteps = 1\nsplits = {splits}")),
+            format!("r.toml: key `{phase}.splits`: {want}"),
+        );
+    }
+    assert_eq!(
+        run_err("[data.synth]\naug_houses = 3"),
+        "r.toml: key `data.synth.aug_houses`: 3: its houses would hold no paths with data.synth.aug_paths = 0"
+    );
+    // train_aug is only looked for by a phase that runs, and is there once
+    // the world has augmented paths.
+    RunConfig::from_toml_str("[pretrain]\nsplits = [\"train_aug\"]", "r.toml").unwrap();
+    let cfg = RunConfig::from_toml_str(
+        "[data.synth]\naug_paths = 2\n[pretrain]\nsteps = 1\nsplits = [\"train\", \"train_aug\"]",
+        "r.toml",
+    )
+    .unwrap();
+    assert_eq!(cfg.training_splits(), ["train_aug"]);
+    // The defaults stay out of the stored config, as in older run folders.
+    let text = RunConfig::from_toml_str("", "r.toml").unwrap().to_toml();
+    assert!(
+        !text.contains("splits = [\"train\"]") && !text.contains("aug_"),
+        "{text}"
+    );
+    assert_eq!(
+        RunConfig::from_toml_str(&text, "r.toml")
+            .unwrap()
+            .pretrain
+            .splits,
+        ["train"]
+    );
+}
+
+#[test]
 fn synthetic_worlds_without_training_or_validation_episodes_are_refused() {
     assert_eq!(
         run_err("[data.synth]\nhouses = 4\nunseen_fraction = 0.4"),

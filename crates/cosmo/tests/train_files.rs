@@ -34,6 +34,7 @@ fn world() -> SynthWorld {
         unseen_paths: 2,
         instructions_per_path: 2,
         unseen_fraction: 0.2,
+        ..SynthConfig::default()
     })
 }
 
@@ -165,6 +166,85 @@ fn folder_reads_back_as_the_in_process_world() {
     for v in 0..36 {
         assert_eq!(&cut[v * 100..(v + 1) * 100], &full[v * 768..v * 768 + 100]);
     }
+}
+
+/// A folder with augmented paths: `cosmo synth --aug-paths` writes
+/// R2R_train_aug.json, a run reads it only when a phase trains on it, as
+/// the in-process world holds it, and a phase's pool is its splits in order.
+#[test]
+fn train_aug_is_read_when_a_phase_names_it() {
+    let tmp = Tmp::new("files_aug");
+    let w = generate(&SynthConfig {
+        aug_houses: 1,
+        aug_paths: 2,
+        ..world().config
+    });
+    let dir = tmp.0.join("data");
+    write_world(&w, &dir, Some(&tokenizer())).unwrap();
+    assert_eq!(vln::synth::write::read_config(&dir).unwrap(), w.config);
+    let synth = NavData::from_synth(&w, &tmp.0.join("synth"), MAX_LEN).unwrap();
+    let aug = synth.split("train_aug").unwrap();
+    let texts = w
+        .r2r_split(Split::TrainAug)
+        .map(|it| it.instructions.len())
+        .sum::<usize>();
+    assert_eq!(aug.len(), texts);
+    let aug_scan = &w.houses[w.houses.len() - 1].scan;
+    assert!(aug.iter().any(|it| &it.scan == aug_scan));
+
+    let plain = NavData::from_files(&dir, &opts(false)).unwrap();
+    assert!(
+        plain.split("train_aug").is_err(),
+        "read without being asked for"
+    );
+    let named = NavData::from_files(
+        &dir,
+        &FilesOptions {
+            extra_splits: vec!["train_aug".into()],
+            ..opts(false)
+        },
+    )
+    .unwrap();
+    let disk = named.split("train_aug").unwrap();
+    assert_eq!(disk.len(), aug.len());
+    for (a, b) in aug.iter().zip(disk) {
+        assert_eq!(
+            (&a.instr_id, &a.scan, &a.path, &a.goals),
+            (&b.instr_id, &b.scan, &b.path, &b.goals)
+        );
+    }
+    let train = named.split("train").unwrap();
+    let names = ["train".to_string(), "train_aug".to_string()];
+    let pool = named.train_pool(&names, "pretrain.splits").unwrap();
+    assert_eq!(pool.len(), train.len() + disk.len());
+    assert_eq!(pool[0].instr_id, train[0].instr_id);
+    assert_eq!(pool[train.len()].instr_id, disk[0].instr_id);
+    let e = plain
+        .train_pool(&names, "pretrain.splits")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("pretrain.splits") && e.contains("`train_aug` is not in the data"),
+        "{e}"
+    );
+
+    // A folder without the file: the error names the file looked for.
+    let bare = tmp.0.join("bare");
+    write_world(&world(), &bare, Some(&tokenizer())).unwrap();
+    let Err(e) = NavData::from_files(
+        &bare,
+        &FilesOptions {
+            extra_splits: vec!["train_aug".into()],
+            ..opts(false)
+        },
+    ) else {
+        panic!("a missing train_aug file was accepted");
+    };
+    let e = e.to_string();
+    assert!(
+        e.contains("R2R_train_aug.json") && e.contains("R2R_train_aug_enc.json"),
+        "{e}"
+    );
 }
 
 /// Truncation keeps [SEP] last.

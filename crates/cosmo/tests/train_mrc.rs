@@ -26,6 +26,7 @@ fn synth_config(logit_dim: usize) -> SynthConfig {
         unseen_paths: 1,
         instructions_per_path: 1,
         unseen_fraction: 0.15,
+        ..SynthConfig::default()
     }
 }
 

@@ -299,3 +299,26 @@ fn a_detoured_teacher_walk_visits_its_detour_then_reaches_the_goal() {
     eprintln!("{there_and_back} detours walked there and back, {met_goal} met the goal first");
     assert!(there_and_back > 0);
 }
+
+/// `pretrain.splits` is the pool pretraining draws from: from the same
+/// weights, pretraining on train_aug alone logs other losses than on train
+/// (and the same splits log the same losses again).
+#[test]
+fn pretraining_draws_its_batches_from_its_splits() {
+    let t = Tmp::new("pretrain_splits");
+    let losses_on = |name: &str, splits: &[&str]| {
+        let mut cfg = tiny(&t.0.join(name), 3, 0);
+        cfg.data.synth.aug_houses = 1;
+        cfg.data.synth.aug_paths = 3;
+        cfg.pretrain.splits = splits.iter().map(|s| s.to_string()).collect();
+        let (cfg, data) = prepare(&cfg).unwrap();
+        pretrain_run(&cfg, &data, &RunOptions::scratch()).unwrap();
+        common::losses(&cfg.run.out_dir)
+    };
+    let train = losses_on("a", &["train"]);
+    assert_eq!(train.len(), 3);
+    assert_eq!(losses_on("b", &["train"]), train);
+    let aug = losses_on("c", &["train_aug"]);
+    assert_eq!(aug.len(), 3);
+    assert_ne!(aug, train);
+}

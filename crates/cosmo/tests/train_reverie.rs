@@ -34,6 +34,7 @@ fn world(houses: usize, train_paths: usize) -> synth::SynthWorld {
         unseen_paths: 2,
         instructions_per_path: 1,
         unseen_fraction: 0.15,
+        ..SynthConfig::default()
     })
 }
 
@@ -380,6 +381,7 @@ fn reverie_folder_reads_back_as_the_in_process_world() {
         unseen_paths: 1,
         instructions_per_path: 1,
         unseen_fraction: 0.15,
+        ..SynthConfig::default()
     });
     let vocab =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/bert/vocab.txt");

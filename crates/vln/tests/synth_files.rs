@@ -219,9 +219,11 @@ fn folder_readme_and_config_round_trip() {
     let readme = std::fs::read_to_string(dir.join("README.md")).unwrap();
     assert!(readme.contains("--seed 11"));
     assert_eq!(vln::synth::write::read_config(dir).unwrap(), w.config);
-    for f in vln::synth::write::expected_files() {
+    for f in vln::synth::write::expected_files(&w.config) {
         assert!(dir.join(&f).is_file(), "{} missing", f.display());
     }
+    // No augmented paths, no train_aug file (an empty one would read as a split).
+    assert!(!dir.join("R2R/R2R_train_aug.json").exists());
 }
 
 #[test]

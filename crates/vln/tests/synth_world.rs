@@ -106,6 +106,67 @@ fn splits_hold_out_houses() {
     }
 }
 
+/// Augmentation adds pretraining data and changes nothing else: the world
+/// without it is a prefix of the world with it, train_aug lies only in
+/// training and augmentation houses, and the augmentation houses in no
+/// other split.
+#[test]
+fn augmentation_adds_train_aug_and_leaves_the_rest_as_it_was() {
+    let base = small(3);
+    let aug = generate(&SynthConfig {
+        aug_houses: 4,
+        aug_paths: 5,
+        ..base.config.clone()
+    });
+    assert!(base.r2r_split(Split::TrainAug).next().is_none());
+    assert_eq!(aug.houses.len(), 16);
+    assert_eq!(&aug.house_split[..12], &base.house_split[..]);
+    assert!(aug.house_split[12..].iter().all(|s| *s == Split::TrainAug));
+    for (a, b) in aug.houses.iter().zip(&base.houses) {
+        assert_eq!(a.scan, b.scan);
+        assert_eq!(a.adj, b.adj);
+    }
+    let key = |w: &SynthWorld, s: Split| -> Vec<String> {
+        w.r2r_split(s)
+            .chain(w.reverie_split(s))
+            .map(|i| {
+                let at = format!("{}:{}:{:?}", i.path_id, i.house, i.path);
+                format!("{at}:{}:{:?}", i.heading, i.instructions)
+            })
+            .collect()
+    };
+    for s in [Split::Train, Split::ValSeen, Split::ValUnseen, Split::Test] {
+        assert_eq!(key(&aug, s), key(&base, s), "{s:?} changed");
+    }
+    assert_eq!(aug.view_features(3, 2), base.view_features(3, 2));
+    let aug_houses: HashSet<usize> = (12..16).collect();
+    let mut per_house = std::collections::HashMap::<usize, usize>::new();
+    for it in aug.r2r_split(Split::TrainAug) {
+        let hs = aug.house_split[it.house];
+        assert!(
+            hs == Split::Train || hs == Split::TrainAug,
+            "train_aug in a {hs:?} house"
+        );
+        *per_house.entry(it.house).or_default() += 1;
+    }
+    assert!(per_house.values().all(|&n| n <= 5), "{per_house:?}");
+    assert!(
+        aug_houses.iter().all(|h| per_house.contains_key(h)),
+        "{per_house:?}"
+    );
+    assert!(
+        per_house.keys().any(|h| !aug_houses.contains(h)),
+        "no augmented paths in the training houses"
+    );
+    for s in [Split::Train, Split::ValSeen, Split::ValUnseen, Split::Test] {
+        assert!(aug
+            .r2r_split(s)
+            .chain(aug.reverie_split(s))
+            .all(|i| i.house < 12));
+    }
+    assert!(aug.reverie_split(Split::TrainAug).count() > 0);
+}
+
 fn turn_sign(text: &str) -> Option<f64> {
     // The first turn phrase of the instruction, if it opens with one.
     let t = text.to_lowercase();

@@ -353,4 +353,6 @@ def synth(
     unseen_paths: int = 20,
     vocab: Optional[_StrPath] = None,
     force: bool = False,
+    aug_paths: int = 0,
+    aug_houses: int = 0,
 ) -> _SynthSummary: ...

@@ -89,6 +89,10 @@ pub struct FilesOptions {
     /// Viewpoints kept decoded per feature file (0: none; default
     /// `runconfig::DEFAULT_FEATURE_CACHE`).
     pub feature_cache: Option<usize>,
+    /// Splits read beyond [`RUN_SPLITS`], each required: those a phase
+    /// trains on (`pretrain.splits`, `finetune.splits`), e.g. `train_aug`
+    /// from `R2R_train_aug[_enc].json`.
+    pub extra_splits: Vec<String>,
 }
 
 /// The default view-feature file of a dataset folder.
@@ -246,12 +250,19 @@ impl NavData {
         let mut graphs: HashMap<String, Arc<ScanGraph>> = HashMap::new();
         let mut splits = BTreeMap::new();
         let mut split_files = BTreeMap::new();
-        for split in RUN_SPLITS {
+        let wanted = RUN_SPLITS
+            .iter()
+            .copied()
+            .chain(opts.extra_splits.iter().map(String::as_str));
+        for split in wanted {
+            if splits.contains_key(split) {
+                continue;
+            }
             let Some(file) = annotation_file(dir, ann, split) else {
-                if split == "train" {
+                if !RUN_SPLITS[1..].contains(&split) {
                     return Err(load(
-                        &dir.join(ann_dir).join(format!("{ann_dir}_train.json")),
-                        format!("missing: the train split's annotations are required (also looked for {ann_dir}_train_enc.json)"),
+                        &dir.join(ann_dir).join(format!("{ann_dir}_{split}.json")),
+                        format!("missing: the {split} split's annotations are required, a phase trains on them (also looked for {ann_dir}_{split}_enc.json)"),
                     ));
                 }
                 continue;
@@ -473,14 +484,7 @@ impl NavData {
     /// no checkpoint would be selected); `key` says where the name came
     /// from (`finetune.eval_splits`, a command's `split`).
     pub fn eval_split(&self, name: &str, key: &str) -> Result<&[NavItem], CosmoError> {
-        let items = self.splits.get(name).ok_or_else(|| CosmoError::Config {
-            file: RUN_CONFIG.into(),
-            key: key.into(),
-            detail: format!(
-                "`{name}` is not in the data (have {:?})",
-                self.splits.keys().collect::<Vec<_>>()
-            ),
-        })?;
+        let items = self.named_split(name, key)?;
         if items.is_empty() {
             return Err(CosmoError::Config {
                 file: self.split_file(name),
@@ -498,6 +502,43 @@ impl NavData {
             self.eval_split(name, "finetune.eval_splits")?;
         }
         Ok(())
+    }
+
+    /// The split `name` that config key `key` names, refused when the data
+    /// has no such split.
+    fn named_split(&self, name: &str, key: &str) -> Result<&[NavItem], CosmoError> {
+        let hint = match name {
+            "train_aug" => "; a synthetic world has it when data.synth.aug_paths > 0",
+            _ => "",
+        };
+        self.splits
+            .get(name)
+            .map(Vec::as_slice)
+            .ok_or_else(|| CosmoError::Config {
+                file: RUN_CONFIG.into(),
+                key: key.into(),
+                detail: format!(
+                    "`{name}` is not in the data (have {:?}){hint}",
+                    self.splits.keys().collect::<Vec<_>>()
+                ),
+            })
+    }
+
+    /// The pool a phase draws its batches from: the episodes of `names`
+    /// (`key` says which config key listed them), in that order.
+    pub fn train_pool(&self, names: &[String], key: &str) -> Result<Vec<&NavItem>, CosmoError> {
+        let mut pool = Vec::new();
+        for name in names {
+            pool.extend(self.named_split(name, key)?.iter());
+        }
+        if pool.is_empty() {
+            return Err(CosmoError::Config {
+                file: RUN_CONFIG.into(),
+                key: key.into(),
+                detail: format!("{names:?} hold no episodes to train on"),
+            });
+        }
+        Ok(pool)
     }
 
     pub fn split(&self, name: &str) -> Result<&[NavItem], CosmoError> {

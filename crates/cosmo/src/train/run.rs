@@ -74,6 +74,7 @@ pub fn prepare(cfg: &RunConfig) -> Result<(RunConfig, NavData), CosmoError> {
                     feature_dim: d.feature_dim,
                     feature_cache: Some(d.feature_cache),
                     model_feat_dim: Some(cfg.model.feat_dim),
+                    extra_splits: cfg.training_splits(),
                 },
                 cfg.run.task,
             )?
@@ -87,6 +88,9 @@ pub fn prepare(cfg: &RunConfig) -> Result<(RunConfig, NavData), CosmoError> {
         }
     };
     data.check_eval_splits(&cfg.finetune.eval_splits)?;
+    for (key, splits) in cfg.phase_splits() {
+        data.train_pool(splits, key)?;
+    }
     let mut eff = cfg.clone();
     eff.model.vocab = data.vocab.len();
     Ok((eff, data))
@@ -490,7 +494,7 @@ pub fn pretrain(
     }
     let devices = autodiff(cfg.run.open_devices()?);
     let model = pretrain_model(cfg, data, &devices[0]);
-    let train = data.split("train")?;
+    let train = data.train_pool(&p.splits, "pretrain.splits")?;
     let order = Mutex::new(DataOrder::new(cfg.run.seed, train.len()));
     let spec = PhaseSpec {
         run: &cfg.run.name,
@@ -517,7 +521,7 @@ pub fn pretrain(
         log,
         |m: &PretrainModel, step, shard, rng| {
             let rows = shard.take(batch_of(&order, step, p.batch));
-            let owned: Vec<NavItem> = rows.into_iter().map(|i| along_path(&train[i])).collect();
+            let owned: Vec<NavItem> = rows.into_iter().map(|i| along_path(train[i])).collect();
             let device = shard.device;
             let items: Vec<&NavItem> = owned.iter().collect();
             let task = draw_task(p, &mut Rng::stream(cfg.run.seed, purpose::TASK, step));
@@ -579,7 +583,7 @@ pub fn finetune(
         Some(m) => m,
         None => nav_model(cfg, &devices[0]),
     };
-    let train = data.split("train")?;
+    let train = data.train_pool(&f.splits, "finetune.splits")?;
     let order = Mutex::new(DataOrder::new(cfg.run.seed ^ 0xF1, train.len()));
     let best_base = cfg.run.out_dir.join("best");
     let reverie = data.task == Task::Reverie;
@@ -609,7 +613,7 @@ pub fn finetune(
         |m: &NavModel, step, shard, rng| {
             let picked: Vec<&NavItem> = batch_of(&order, step, f.batch)
                 .into_iter()
-                .map(|i| &train[i])
+                .map(|i| train[i])
                 .collect();
             // REVERIE: a fresh endpoint per draw, drawn for the whole batch
             // (so the same on any number of devices); R2R items pass unchanged.

@@ -89,6 +89,14 @@ pub struct SynthSection {
     pub unseen_paths: usize,
     pub instructions_per_path: usize,
     pub unseen_fraction: f64,
+    /// Augmented data (the `train_aug` split, see `vln::synth`), drawn on
+    /// only by a phase whose `splits` name it: houses of its own and paths
+    /// per house. Left out of config files when 0, as in runs written
+    /// before the keys existed.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub aug_houses: usize,
+    #[serde(skip_serializing_if = "is_zero")]
+    pub aug_paths: usize,
 }
 
 impl Default for SynthSection {
@@ -104,6 +112,8 @@ impl Default for SynthSection {
             unseen_paths: d.unseen_paths,
             instructions_per_path: d.instructions_per_path,
             unseen_fraction: d.unseen_fraction,
+            aug_houses: d.aug_houses,
+            aug_paths: d.aug_paths,
         }
     }
 }
@@ -120,6 +130,8 @@ impl SynthSection {
             unseen_paths: self.unseen_paths,
             instructions_per_path: self.instructions_per_path,
             unseen_fraction: self.unseen_fraction,
+            aug_houses: self.aug_houses,
+            aug_paths: self.aug_paths,
         }
     }
 }
@@ -184,6 +196,10 @@ pub struct OptimSection {
 pub struct PretrainSection {
     pub steps: u64,
     pub batch: usize,
+    /// The splits batches are drawn from, as one pool (e.g. `["train",
+    /// "train_aug"]`: DUET pretrains on R2R and PREVALENT's augmented data).
+    #[serde(skip_serializing_if = "is_train_only")]
+    pub splits: Vec<String>,
     pub optim: OptimSection,
     /// Mix ratios: one task per step, drawn with these weights.
     pub mlm: f64,
@@ -200,8 +216,18 @@ pub struct PretrainSection {
     pub checkpoint_every: u64,
 }
 
-fn is_zero(x: &f64) -> bool {
-    *x == 0.0
+fn is_zero<T: Default + PartialEq>(x: &T) -> bool {
+    *x == T::default()
+}
+
+/// The phases' default `splits`, left out of config files (as in runs
+/// written before the key existed).
+fn is_train_only(s: &[String]) -> bool {
+    s == ["train"]
+}
+
+fn train_only() -> Vec<String> {
+    vec!["train".into()]
 }
 
 impl PretrainSection {
@@ -216,6 +242,7 @@ impl Default for PretrainSection {
         PretrainSection {
             steps: 0,
             batch: 8,
+            splits: train_only(),
             optim: OptimSection {
                 lr: 5e-5,
                 warmup: 100,
@@ -238,6 +265,9 @@ impl Default for PretrainSection {
 pub struct FinetuneSection {
     pub steps: u64,
     pub batch: usize,
+    /// The splits batches are drawn from, as one pool.
+    #[serde(skip_serializing_if = "is_train_only")]
+    pub splits: Vec<String>,
     pub optim: OptimSection,
     /// Weight of the teacher-forced rollout loss (DUET: 0.2).
     pub teacher_weight: f64,
@@ -262,6 +292,7 @@ impl Default for FinetuneSection {
         FinetuneSection {
             steps: 0,
             batch: 8,
+            splits: train_only(),
             optim: OptimSection {
                 lr: 1e-5,
                 warmup: 0,
@@ -291,6 +322,34 @@ pub struct RunConfig {
 }
 
 const SECTIONS: [&str; 5] = ["run", "data", "model", "pretrain", "finetune"];
+
+/// A phase's `splits`: at least one, each once, each a name that reads as
+/// an annotation file's (`R2R_<split>[_enc].json`), never `test` (no paths).
+fn check_train_splits(splits: &[String]) -> Result<(), String> {
+    if splits.is_empty() {
+        return Err(
+            "[]: expected at least one split to draw batches from, e.g. [\"train\"]".into(),
+        );
+    }
+    for (k, split) in splits.iter().enumerate() {
+        let name_like = !split.is_empty()
+            && split
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if !name_like {
+            return Err(format!(
+                "`{split}`: expected a split name (letters, digits, `_`, `-`), as in R2R_<split>.json"
+            ));
+        }
+        if split == "test" {
+            return Err("`test` has no ground-truth paths to train on".into());
+        }
+        if splits[..k].contains(split) {
+            return Err(format!("`{split}` is listed twice"));
+        }
+    }
+    Ok(())
+}
 
 /// The splits `finetune.eval_splits` may name: those with ground-truth paths.
 pub const EVAL_SPLITS: [&str; 3] = ["val_seen", "val_unseen", "train"];
@@ -454,6 +513,8 @@ impl RunConfig {
             ("data.synth.train_paths", s.train_paths, 1, 100_000),
             ("data.synth.val_seen_paths", s.val_seen_paths, 0, 100_000),
             ("data.synth.unseen_paths", s.unseen_paths, 0, 100_000),
+            ("data.synth.aug_houses", s.aug_houses, 0, 100_000),
+            ("data.synth.aug_paths", s.aug_paths, 0, 100_000),
             (
                 "data.synth.instructions_per_path",
                 s.instructions_per_path,
@@ -604,7 +665,57 @@ impl RunConfig {
                 return bad("finetune.eval_splits", format!("`{split}` is listed twice"));
             }
         }
+        for (key, splits) in [
+            ("pretrain.splits", &p.splits),
+            ("finetune.splits", &f.splits),
+        ] {
+            check_train_splits(splits).map_err(|e| (key.to_string(), e))?;
+        }
+        for (key, splits) in self.phase_splits() {
+            if synthetic && s.aug_paths == 0 && splits.iter().any(|x| x == "train_aug") {
+                return bad(
+                    key,
+                    "`train_aug` is empty in this world: set data.synth.aug_paths > 0 (and data.synth.aug_houses for houses of its own)".into(),
+                );
+            }
+        }
+        if synthetic && s.aug_houses > 0 && s.aug_paths == 0 {
+            return bad(
+                "data.synth.aug_houses",
+                format!(
+                    "{}: its houses would hold no paths with data.synth.aug_paths = 0",
+                    s.aug_houses
+                ),
+            );
+        }
         Ok(())
+    }
+
+    /// The `splits` of the phases that run (steps > 0), with their keys.
+    pub fn phase_splits(&self) -> Vec<(&'static str, &[String])> {
+        let (p, f) = (&self.pretrain, &self.finetune);
+        [
+            ("pretrain.splits", p.steps, &p.splits),
+            ("finetune.splits", f.steps, &f.splits),
+        ]
+        .into_iter()
+        .filter(|(_, steps, _)| *steps > 0)
+        .map(|(key, _, splits)| (key, splits.as_slice()))
+        .collect()
+    }
+
+    /// The splits the phases that run train on beyond `data::RUN_SPLITS`
+    /// (which a run always reads when present).
+    pub fn training_splits(&self) -> Vec<String> {
+        let mut out: Vec<String> = Vec::new();
+        for (_, splits) in self.phase_splits() {
+            for s in splits {
+                if !super::data::RUN_SPLITS.contains(&s.as_str()) && !out.contains(s) {
+                    out.push(s.clone());
+                }
+            }
+        }
+        out
     }
 
     /// The config as TOML (stored next to checkpoints).

@@ -7,7 +7,10 @@
 //! every house, episode and viewpoint draws from its own seeded stream.
 //!
 //! Splits follow R2R: val_seen uses training houses (new paths), val_unseen
-//! and test use houses never seen in training.
+//! and test use houses never seen in training. `train_aug` plays the part
+//! of PREVALENT's augmented data for pretraining: more paths in the
+//! training houses and in houses of its own, present only when
+//! `aug_paths > 0`.
 
 pub mod house;
 pub mod language;
@@ -40,6 +43,12 @@ pub struct SynthConfig {
     pub instructions_per_path: usize,
     /// Fraction of houses held out for val_unseen, and again for test.
     pub unseen_fraction: f64,
+    /// Extra houses whose paths go to `train_aug` only, generated after the
+    /// `houses` others so that those stay as they are.
+    pub aug_houses: usize,
+    /// `train_aug` paths per training house and per augmentation house,
+    /// drawn after a house's other paths (which stay as they are).
+    pub aug_paths: usize,
 }
 
 impl Default for SynthConfig {
@@ -55,6 +64,8 @@ impl Default for SynthConfig {
             unseen_paths: 20,
             instructions_per_path: 3,
             unseen_fraction: 0.15,
+            aug_houses: 0,
+            aug_paths: 0,
         }
     }
 }
@@ -65,9 +76,17 @@ pub enum Split {
     ValSeen,
     ValUnseen,
     Test,
+    /// Augmented training data (pretraining's, as PREVALENT's for DUET).
+    TrainAug,
 }
 
-pub const SPLITS: [Split; 4] = [Split::Train, Split::ValSeen, Split::ValUnseen, Split::Test];
+pub const SPLITS: [Split; 5] = [
+    Split::Train,
+    Split::ValSeen,
+    Split::ValUnseen,
+    Split::Test,
+    Split::TrainAug,
+];
 
 impl Split {
     pub fn name(self) -> &'static str {
@@ -76,6 +95,7 @@ impl Split {
             Split::ValSeen => "val_seen",
             Split::ValUnseen => "val_unseen",
             Split::Test => "test",
+            Split::TrainAug => "train_aug",
         }
     }
 }
@@ -99,7 +119,8 @@ pub struct SynthItem {
 pub struct SynthWorld {
     pub config: SynthConfig,
     pub houses: Vec<House>,
-    /// The split a house belongs to: Train (also used by ValSeen), ValUnseen or Test.
+    /// The split a house belongs to: Train (also used by ValSeen and
+    /// TrainAug), ValUnseen, Test, or TrainAug for the augmentation houses.
     pub house_split: Vec<Split>,
     pub r2r: Vec<SynthItem>,
     pub reverie: Vec<SynthItem>,
@@ -129,7 +150,8 @@ const HOUSE_STREAM: u64 = 10;
 const R2R_STREAM: u64 = 11;
 const REVERIE_STREAM: u64 = 12;
 
-/// Which split each house belongs to: the last houses are held out.
+/// Which split each house belongs to: the last of the `houses` are held
+/// out; the `aug_houses` after them are TrainAug's.
 pub fn house_splits(cfg: &SynthConfig) -> Vec<Split> {
     let n = cfg.houses;
     let held = if n >= 3 {
@@ -147,14 +169,30 @@ pub fn house_splits(cfg: &SynthConfig) -> Vec<Split> {
                 Split::Test
             }
         })
+        .chain(std::iter::repeat_n(Split::TrainAug, cfg.aug_houses))
         .collect()
+}
+
+/// Path ids: unique per dataset, in generation order, train_aug's after all
+/// the others (so that those keep the ids of the world without it).
+fn number_paths(items: &mut [SynthItem]) {
+    let mut next = 1;
+    for aug in [false, true] {
+        for it in items
+            .iter_mut()
+            .filter(|i| (i.split == Split::TrainAug) == aug)
+        {
+            it.path_id = next;
+            next += 1;
+        }
+    }
 }
 
 /// Generates a world (houses in parallel; the result does not depend on the
 /// thread count).
 pub fn generate(cfg: &SynthConfig) -> SynthWorld {
     let splits = house_splits(cfg);
-    let per_house: Vec<(House, Vec<SynthItem>, Vec<SynthItem>)> = (0..cfg.houses)
+    let per_house: Vec<(House, Vec<SynthItem>, Vec<SynthItem>)> = (0..splits.len())
         .into_par_iter()
         .map(|i| {
             let mut hr = rng::stream(cfg.seed, HOUSE_STREAM, i as u64);
@@ -166,7 +204,9 @@ pub fn generate(cfg: &SynthConfig) -> SynthWorld {
                     Split::Train => vec![
                         (Split::Train, cfg.train_paths),
                         (Split::ValSeen, cfg.val_seen_paths),
+                        (Split::TrainAug, cfg.aug_paths),
                     ],
+                    Split::TrainAug => vec![(Split::TrainAug, cfg.aug_paths)],
                     s => vec![(s, cfg.unseen_paths)],
                 };
                 let mut out = Vec::new();
@@ -194,20 +234,15 @@ pub fn generate(cfg: &SynthConfig) -> SynthWorld {
             (house, r2r, rev)
         })
         .collect();
-    let mut houses = Vec::with_capacity(cfg.houses);
+    let mut houses = Vec::with_capacity(splits.len());
     let (mut r2r, mut reverie) = (Vec::new(), Vec::new());
     for (h, a, b) in per_house {
         houses.push(h);
         r2r.extend(a);
         reverie.extend(b);
     }
-    // Path ids: unique per dataset, in generation order.
-    for (k, it) in r2r.iter_mut().enumerate() {
-        it.path_id = k as u64 + 1;
-    }
-    for (k, it) in reverie.iter_mut().enumerate() {
-        it.path_id = k as u64 + 1;
-    }
+    number_paths(&mut r2r);
+    number_paths(&mut reverie);
     SynthWorld {
         config: cfg.clone(),
         houses,

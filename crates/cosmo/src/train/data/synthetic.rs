@@ -22,6 +22,15 @@ use crate::train::vocab::{Specials, Vocab, WordVocab};
 
 use super::{vln_err, Features, NavData, NavItem, ObjTarget, Objects, VpObjects};
 
+/// The splits whose words make the vocabulary: the training data.
+const TRAINING: [Split; 2] = [Split::Train, Split::TrainAug];
+
+/// The splits a run loads: those of files (`super::RUN_SPLITS`), and
+/// train_aug when the world has it.
+fn run_splits(world: &SynthWorld) -> impl Iterator<Item = Split> {
+    synth::write::written_splits(&world.config).filter(|sp| *sp != Split::Test)
+}
+
 impl NavData {
     /// Builds the data of a synthetic world (R2R task). The connectivity,
     /// the R2R annotations and `synth.json` are written under `dir` (the
@@ -46,18 +55,19 @@ impl NavData {
         }
         let scans = write_synth_world(world, dir)?;
         let vocab = WordVocab::build(
-            world
-                .r2r_split(Split::Train)
+            TRAINING
+                .iter()
+                .flat_map(|&sp| world.r2r_split(sp))
                 .flat_map(|it| it.instructions.iter().map(String::as_str)),
         );
         let mut split_files = BTreeMap::new();
-        for sp in synth::SPLITS {
+        for sp in synth::write::written_splits(&world.config) {
             let file = dir.join("R2R").join(format!("R2R_{}.json", sp.name()));
             write_encoded_annotations(synth::write::r2r_json(world, sp), &vocab, max_len, &file)?;
             split_files.insert(sp.name().to_string(), file);
         }
         let mut splits = BTreeMap::new();
-        for split in [Split::Train, Split::ValSeen, Split::ValUnseen] {
+        for split in run_splits(world) {
             let mut items = Vec::new();
             for it in world.r2r_split(split) {
                 let scan = world.houses[it.house].scan.clone();
@@ -84,13 +94,14 @@ impl NavData {
 fn reverie(world: &SynthWorld, dir: &Path, max_len: usize) -> Result<NavData, CosmoError> {
     let scans = write_synth_world(world, dir)?;
     let vocab = WordVocab::build(
-        world
-            .reverie_split(Split::Train)
+        TRAINING
+            .iter()
+            .flat_map(|&sp| world.reverie_split(sp))
             .flat_map(|it| it.instructions.iter().map(String::as_str)),
     );
     let rev_dir = dir.join("REVERIE");
     let mut split_files = BTreeMap::new();
-    for sp in synth::SPLITS {
+    for sp in synth::write::written_splits(&world.config) {
         let file = rev_dir.join(format!("REVERIE_{}.json", sp.name()));
         write_encoded_annotations(
             synth::write::reverie_json(world, sp),
@@ -120,7 +131,7 @@ fn reverie(world: &SynthWorld, dir: &Path, max_len: usize) -> Result<NavData, Co
     let obj2vps: Vec<Vec<Vec<usize>>> =
         world.houses.par_iter().map(synth::paths::obj2vps).collect();
     let mut splits = BTreeMap::new();
-    for split in [Split::Train, Split::ValSeen, Split::ValUnseen] {
+    for split in run_splits(world) {
         let mut items = Vec::new();
         for it in world.reverie_split(split) {
             let house = &world.houses[it.house];
