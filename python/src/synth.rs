@@ -31,7 +31,6 @@ fn check_out(out: &Path, force: bool) -> PyResult<()> {
     }
 }
 
-/// `{split: value}` for the four splits, in order.
 /// `{split: f(split)}` over the splits the folder holds (train_aug only
 /// when the world has augmented paths).
 fn per_split<'py, T: IntoPyObject<'py>>(

@@ -259,7 +259,9 @@ impl NavData {
                 continue;
             }
             let Some(file) = annotation_file(dir, ann, split) else {
-                if !RUN_SPLITS[1..].contains(&split) {
+                // Only the validation splits may be absent.
+                let optional = split != "train" && RUN_SPLITS.contains(&split);
+                if !optional {
                     return Err(load(
                         &dir.join(ann_dir).join(format!("{ann_dir}_{split}.json")),
                         format!("missing: the {split} split's annotations are required, a phase trains on them (also looked for {ann_dir}_{split}_enc.json)"),
