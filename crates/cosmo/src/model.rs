@@ -94,6 +94,49 @@ impl NavModelConfig {
     }
 }
 
+/// The parts of a navigation model that fine-tuning may take from
+/// pretraining (`finetune.from_pretrain`): the text encoder; the panorama
+/// encoding (view embedding and node encoder, COSMO's RSS); the graph
+/// (position and step embeddings, the graph bias, the global and local
+/// branches with CS3); the score heads (SAP's, and OG's for REVERIE).
+pub const PARTS: [&str; 4] = ["text", "panorama", "graph", "heads"];
+
+impl NavModel {
+    /// This model with the parts that `keep` (names of [`PARTS`]) leaves out
+    /// taken from `other`.
+    pub fn with_parts_of(self, other: NavModel, keep: &[String]) -> NavModel {
+        fn pick<T>(keep: bool, mine: T, theirs: T) -> T {
+            if keep {
+                mine
+            } else {
+                theirs
+            }
+        }
+        let kept = |part: &str| keep.iter().any(|k| k == part);
+        let (text, pano, graph, heads) =
+            (kept("text"), kept("panorama"), kept("graph"), kept("heads"));
+        NavModel {
+            text: pick(text, self.text, other.text),
+            view_embedding: pick(pano, self.view_embedding, other.view_embedding),
+            node_encoder: pick(pano, self.node_encoder, other.node_encoder),
+            global_pos: pick(graph, self.global_pos, other.global_pos),
+            global_pos_norm: pick(graph, self.global_pos_norm, other.global_pos_norm),
+            step_embedding: pick(graph, self.step_embedding, other.step_embedding),
+            graph_bias: pick(graph, self.graph_bias, other.graph_bias),
+            global: pick(graph, self.global, other.global),
+            local_pos: pick(graph, self.local_pos, other.local_pos),
+            local_pos_norm: pick(graph, self.local_pos_norm, other.local_pos_norm),
+            local: pick(graph, self.local, other.local),
+            global_head: pick(heads, self.global_head, other.global_head),
+            local_head: pick(heads, self.local_head, other.local_head),
+            fuse_head: pick(heads, self.fuse_head, other.fuse_head),
+            og_head: pick(heads, self.og_head, other.og_head),
+            ghost_encode: self.ghost_encode,
+            pano_order: self.pano_order,
+        }
+    }
+}
+
 /// What the model carries across the steps of a batch of episodes: the text
 /// encoding, the branches' text parts, and the node / observation caches.
 /// Under autodiff the cached tensors keep their graph, so a teacher-forced

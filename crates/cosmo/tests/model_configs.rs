@@ -269,6 +269,7 @@ fn every_experiment_file_reads_and_its_variants_differ() {
             "pretraining.toml",
             "pretraining_aug.toml",
             "pretraining_few_houses.toml",
+            "pretraining_parts.toml",
             "pretraining_tasks.toml"
         ]
     );
@@ -371,6 +372,32 @@ fn every_experiment_file_reads_and_its_variants_differ() {
         (same.pretrain.mlm, same.pretrain.sap) = (1.0, 4.0);
         assert_eq!(same, aug.variants[1].config, "{}", v.name);
     }
+    // pretrain_aug's cells, fine-tuning from some parts or pretraining at
+    // fine-tuning's lr; the first two variants are pretraining_aug's own.
+    let parts = Experiment::from_file(&dir.join("pretraining_parts.toml")).unwrap();
+    assert_eq!(parts.variants[0].config, aug.variants[0].config);
+    assert_eq!(parts.variants[1].config, aug.variants[1].config);
+    let kept: Vec<(Vec<String>, f64)> = parts.variants[2..]
+        .iter()
+        .map(|v| {
+            let mut same = v.config.clone();
+            let got = (same.finetune.from_pretrain.clone(), same.pretrain.optim.lr);
+            same.finetune.from_pretrain = aug.variants[1].config.finetune.from_pretrain.clone();
+            same.pretrain.optim.lr = 3e-3;
+            assert_eq!(same, aug.variants[1].config, "{}", v.name);
+            got
+        })
+        .collect();
+    let names = |p: &[&str]| p.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    assert_eq!(
+        kept,
+        [
+            (names(&["text"]), 3e-3),
+            (names(&["text", "panorama"]), 3e-3),
+            (names(&["text", "panorama", "graph"]), 3e-3),
+            (names(&["text", "panorama", "graph", "heads"]), 1.5e-3)
+        ]
+    );
     let order = Experiment::from_file(&dir.join("pano_order.toml")).unwrap();
     let orders: Vec<PanoOrder> = order
         .variants

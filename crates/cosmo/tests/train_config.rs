@@ -327,6 +327,39 @@ fn training_splits_are_named_splits_the_world_has() {
 }
 
 #[test]
+fn fine_tuning_takes_named_parts_of_the_pretrained_model() {
+    for (parts, want) in [
+        (
+            "[]",
+            "[]: expected at least one of [\"text\", \"panorama\", \"graph\", \"heads\"] (pretrain.steps = 0 fine-tunes from fresh weights)",
+        ),
+        (
+            r#"["text", "encoder"]"#,
+            "unknown part `encoder` (expected some of [\"text\", \"panorama\", \"graph\", \"heads\"])",
+        ),
+        (r#"["heads", "heads"]"#, "`heads` is listed twice"),
+    ] {
+        assert_eq!(
+            run_err(&format!("[finetune]\nfrom_pretrain = {parts}")),
+            format!("r.toml: key `finetune.from_pretrain`: {want}"),
+        );
+    }
+    let cfg = RunConfig::from_toml_str("[finetune]\nfrom_pretrain = [\"text\"]", "r.toml").unwrap();
+    let text = cfg.to_toml();
+    assert!(text.contains("from_pretrain = [\"text\"]"), "{text}");
+    // All parts, the default, stay out of the stored config.
+    let text = RunConfig::from_toml_str("", "r.toml").unwrap().to_toml();
+    assert!(!text.contains("from_pretrain"), "{text}");
+    assert_eq!(
+        RunConfig::from_toml_str(&text, "r.toml")
+            .unwrap()
+            .finetune
+            .from_pretrain,
+        ["text", "panorama", "graph", "heads"]
+    );
+}
+
+#[test]
 fn synthetic_worlds_without_training_or_validation_episodes_are_refused() {
     assert_eq!(
         run_err("[data.synth]\nhouses = 4\nunseen_fraction = 0.4"),

@@ -322,3 +322,42 @@ fn pretraining_draws_its_batches_from_its_splits() {
     assert_eq!(aug.len(), 3);
     assert_ne!(aug, train);
 }
+
+/// `finetune.from_pretrain` picks the parts fine-tuning takes from
+/// pretraining; the rest start from the weights of fine-tuning alone. MLM
+/// trains only the text encoder, so after MLM-only pretraining carrying the
+/// text alone fine-tunes exactly as carrying everything, carrying all but
+/// the text exactly as no pretraining at all, and the default as carrying
+/// all four parts named.
+#[test]
+fn fine_tuning_takes_the_pretrained_parts_it_names() {
+    let t = Tmp::new("from_pretrain");
+    let finetune_losses = |name: &str, pre: u64, parts: &[&str]| {
+        let mut cfg = tiny(&t.0.join(name), pre, 3);
+        cfg.pretrain.sap = 0.0;
+        if !parts.is_empty() {
+            cfg.finetune.from_pretrain = parts.iter().map(|s| s.to_string()).collect();
+        }
+        let (cfg, data) = prepare(&cfg).unwrap();
+        train(&cfg, &data, &RunOptions::scratch()).unwrap();
+        let losses: Vec<f64> = common::losses(&cfg.run.out_dir)
+            .into_iter()
+            .filter(|(phase, _, _)| phase == "finetune")
+            .map(|(_, _, loss)| loss)
+            .collect();
+        assert_eq!(losses.len(), 3, "{name}");
+        losses
+    };
+    let scratch = finetune_losses("scratch", 0, &[]);
+    let all = finetune_losses("all", 3, &[]);
+    assert_ne!(all, scratch, "MLM pretraining changes the text encoder");
+    assert_eq!(
+        finetune_losses("named", 3, &["heads", "graph", "panorama", "text"]),
+        all
+    );
+    assert_eq!(finetune_losses("text", 3, &["text"]), all);
+    assert_eq!(
+        finetune_losses("rest", 3, &["panorama", "graph", "heads"]),
+        scratch
+    );
+}

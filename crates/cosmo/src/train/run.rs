@@ -25,7 +25,7 @@ use serde_json::{json, Map, Value};
 use vln::synth;
 
 use crate::error::{CosmoError, RUN_CONFIG};
-use crate::model::NavModel;
+use crate::model::{NavModel, PARTS};
 
 use super::checkpoint::{self, atomic_write};
 use super::data::{FilesOptions, NavData, NavItem};
@@ -580,7 +580,9 @@ pub fn finetune(
     let eval_device = opened[0].clone();
     let devices = autodiff(opened);
     let model = match init {
-        Some(m) => m,
+        Some(m) if f.from_pretrain.len() == PARTS.len() => m,
+        // The parts not carried start as they would without pretraining.
+        Some(m) => m.with_parts_of(nav_model(cfg, &devices[0]), &f.from_pretrain),
         None => nav_model(cfg, &devices[0]),
     };
     let train = data.train_pool(&f.splits, "finetune.splits")?;

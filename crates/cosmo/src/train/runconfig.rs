@@ -12,6 +12,7 @@ use vln::synth::Split;
 use crate::config::{float_in, int_in, parse_table, Bound, NavModelConfig};
 use crate::device::DeviceSpec;
 use crate::error::CosmoError;
+use crate::model::PARTS;
 
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
@@ -230,6 +231,14 @@ fn train_only() -> Vec<String> {
     vec!["train".into()]
 }
 
+fn all_parts() -> Vec<String> {
+    PARTS.iter().map(|p| p.to_string()).collect()
+}
+
+fn is_all_parts(s: &[String]) -> bool {
+    s == PARTS
+}
+
 impl PretrainSection {
     /// The mix ratios in draw order: MLM, SAP, OG, MRC.
     pub fn mix(&self) -> [f64; 4] {
@@ -268,6 +277,12 @@ pub struct FinetuneSection {
     /// The splits batches are drawn from, as one pool.
     #[serde(skip_serializing_if = "is_train_only")]
     pub splits: Vec<String>,
+    /// The parts of the pretrained model fine-tuning starts from (of
+    /// [`crate::model::PARTS`]); the others start from the weights
+    /// fine-tuning alone starts from. Default: all (DUET's). Left out of
+    /// config files when all.
+    #[serde(skip_serializing_if = "is_all_parts")]
+    pub from_pretrain: Vec<String>,
     pub optim: OptimSection,
     /// Weight of the teacher-forced rollout loss (DUET: 0.2).
     pub teacher_weight: f64,
@@ -293,6 +308,7 @@ impl Default for FinetuneSection {
             steps: 0,
             batch: 8,
             splits: train_only(),
+            from_pretrain: all_parts(),
             optim: OptimSection {
                 lr: 1e-5,
                 warmup: 0,
@@ -346,6 +362,26 @@ fn check_train_splits(splits: &[String]) -> Result<(), String> {
         }
         if splits[..k].contains(split) {
             return Err(format!("`{split}` is listed twice"));
+        }
+    }
+    Ok(())
+}
+
+/// `finetune.from_pretrain`: at least one part, each once, each of [`PARTS`].
+fn check_parts(parts: &[String]) -> Result<(), String> {
+    if parts.is_empty() {
+        return Err(format!(
+            "[]: expected at least one of {PARTS:?} (pretrain.steps = 0 fine-tunes from fresh weights)"
+        ));
+    }
+    for (k, part) in parts.iter().enumerate() {
+        if !PARTS.contains(&part.as_str()) {
+            return Err(format!(
+                "unknown part `{part}` (expected some of {PARTS:?})"
+            ));
+        }
+        if parts[..k].contains(part) {
+            return Err(format!("`{part}` is listed twice"));
         }
     }
     Ok(())
@@ -671,6 +707,7 @@ impl RunConfig {
         ] {
             check_train_splits(splits).map_err(|e| (key.to_string(), e))?;
         }
+        check_parts(&f.from_pretrain).map_err(|e| ("finetune.from_pretrain".to_string(), e))?;
         for (key, splits) in self.phase_splits() {
             if synthetic && s.aug_paths == 0 && splits.iter().any(|x| x == "train_aug") {
                 return bad(
