@@ -395,6 +395,7 @@ fn every_experiment_file_reads_and_its_variants_differ() {
             (names(&["text"]), 3e-3),
             (names(&["text", "panorama"]), 3e-3),
             (names(&["text", "panorama", "graph"]), 3e-3),
+            (names(&["text", "graph", "heads"]), 3e-3),
             (names(&["text", "panorama", "graph", "heads"]), 1.5e-3)
         ]
     );
