@@ -73,7 +73,7 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     alloc::tune();
     let cli = Cli::parse();
-    match cli.command {
+    let done = match cli.command {
         Command::Info(args) => info::run(args),
         Command::Score(a) => score::run(a),
         Command::Env(a) => env_cmd::run(a),
@@ -88,7 +88,9 @@ fn main() -> anyhow::Result<()> {
         Command::Eval(a) => eval::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Experiment(a) => experiment::run(a),
-    }
+    };
+    cosmo::device::settle();
+    done
 }
 
 #[cfg(test)]

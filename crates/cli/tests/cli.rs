@@ -1703,6 +1703,25 @@ fn a_torch_device_needs_the_torch_build() {
     );
 }
 
+/// A command that computed on a device exits 0 every time. On lavapipe 10%
+/// to 33% of exits crashed after the output was written (exit handlers
+/// tearing down LLVM under the driver's shader-compiling threads) until the
+/// CLI waited for its devices before exiting (`cosmo::device::settle`);
+/// without the wait, twenty runs all pass by chance at most one time in eight.
+#[cfg(any(feature = "gpu", feature = "torch"))]
+#[test]
+fn device_work_is_finished_before_the_process_exits() {
+    let fallback = if cfg!(feature = "gpu") {
+        "vulkan:cpu"
+    } else {
+        "torch"
+    };
+    let device = std::env::var("COSMO_TEST_DEVICE").unwrap_or_else(|_| fallback.into());
+    for _ in 0..20 {
+        ok(&["info", "--model", "tiny", "--json", "--device", &device]);
+    }
+}
+
 /// With `--features gpu` (CI: on lavapipe, `COSMO_TEST_DEVICE=vulkan:cpu`)
 /// or `--features torch` (`COSMO_TEST_DEVICE=torch`): the CLI trains on the
 /// device, and its checkpoint evaluates to the same scores on the CPU.

@@ -144,7 +144,7 @@ impl DeviceSpec {
             DeviceSpec::Vulkan(_) | DeviceSpec::Wgpu(_) => {
                 #[cfg(feature = "gpu")]
                 {
-                    gpu::open(self).map_err(err)
+                    gpu::open(self).map(opened::keep).map_err(err)
                 }
                 #[cfg(not(feature = "gpu"))]
                 {
@@ -160,7 +160,7 @@ impl DeviceSpec {
             DeviceSpec::Torch(t) => {
                 #[cfg(feature = "torch")]
                 {
-                    torch::open(t).map_err(err)
+                    torch::open(t).map(opened::keep).map_err(err)
                 }
                 #[cfg(not(feature = "torch"))]
                 {
@@ -173,6 +173,45 @@ impl DeviceSpec {
                     ))
                 }
             }
+        }
+    }
+}
+
+/// Waits for the work queued on every device [`DeviceSpec::open`] opened
+/// in this process; a binary calls it before it exits. Exiting with work
+/// in flight on lavapipe can crash the process after its output is written:
+/// the exit handlers tear down LLVM while the driver's threads still
+/// compile shaders with it (a segfault or heap corruption in about one exit
+/// of seven on the 2-core machine). A no-op without the `gpu` and `torch`
+/// features.
+pub fn settle() {
+    #[cfg(any(feature = "gpu", feature = "torch"))]
+    opened::settle();
+}
+
+/// The devices opened beyond the host's, for [`settle`].
+#[cfg(any(feature = "gpu", feature = "torch"))]
+mod opened {
+    use std::sync::Mutex;
+
+    use burn::prelude::Device;
+
+    static OPENED: Mutex<Vec<Device>> = Mutex::new(Vec::new());
+
+    pub(super) fn keep(device: Device) -> Device {
+        let mut all = OPENED.lock().unwrap_or_else(|e| e.into_inner());
+        if !all.contains(&device) {
+            all.push(device.clone());
+        }
+        device
+    }
+
+    pub(super) fn settle() {
+        let all = OPENED.lock().unwrap_or_else(|e| e.into_inner());
+        for d in all.iter() {
+            // An error here is one the command already met or reported;
+            // what matters at exit is that nothing is still running.
+            let _ = d.sync();
         }
     }
 }
