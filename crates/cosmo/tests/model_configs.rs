@@ -270,7 +270,8 @@ fn every_experiment_file_reads_and_its_variants_differ() {
             "pretraining_aug.toml",
             "pretraining_few_houses.toml",
             "pretraining_parts.toml",
-            "pretraining_tasks.toml"
+            "pretraining_tasks.toml",
+            "pretraining_text.toml"
         ]
     );
     for f in &files {
@@ -399,6 +400,14 @@ fn every_experiment_file_reads_and_its_variants_differ() {
             (names(&["text", "panorama", "graph", "heads"]), 1.5e-3)
         ]
     );
+    // Three of them again, at five seeds.
+    let text = Experiment::from_file(&dir.join("pretraining_text.toml")).unwrap();
+    let same: Vec<_> = text.variants.iter().map(|v| (&v.name, &v.config)).collect();
+    let want: Vec<_> = parts.variants[..3]
+        .iter()
+        .map(|v| (&v.name, &v.config))
+        .collect();
+    assert_eq!(same, want);
     let order = Experiment::from_file(&dir.join("pano_order.toml")).unwrap();
     let orders: Vec<PanoOrder> = order
         .variants
