@@ -181,8 +181,8 @@ impl DeviceSpec {
 /// in this process; a binary calls it before it exits. Exiting with work
 /// in flight on lavapipe can crash the process after its output is written:
 /// the exit handlers tear down LLVM while the driver's threads still
-/// compile shaders with it (a segfault or heap corruption in about one exit
-/// of seven on the 2-core machine). A no-op without the `gpu` and `torch`
+/// compile shaders with it (a segfault or heap corruption in 10% to 33% of
+/// exits on the 2-core machine). A no-op without the `gpu` and `torch`
 /// features.
 pub fn settle() {
     #[cfg(any(feature = "gpu", feature = "torch"))]
