@@ -89,12 +89,22 @@ fn tiny_run_trains_and_evaluates() {
         .unwrap()
         .exists());
     let log = cosmo::train::log::JsonlLog::read(&dir.join("log.jsonl"));
-    assert_eq!(
-        log.iter()
-            .filter(|r| r["phase"] == "finetune" && r.get("loss").is_some())
-            .count(),
-        4
-    );
+    let steps: Vec<_> = log
+        .iter()
+        .filter(|r| r["phase"] == "finetune" && r.get("loss").is_some())
+        .collect();
+    assert_eq!(steps.len(), 4);
+    // Each rollout's diagnostics: teacher forcing takes the expert's every
+    // action; a sampled rollout leaves it at some share of its steps; a
+    // policy's entropy is positive until it is certain.
+    for r in &steps {
+        let f = |k: &str| r[k].as_f64().unwrap_or_else(|| panic!("{k} in {r}"));
+        assert_eq!(f("tf_off_expert"), 0.0, "{r}");
+        assert!((0.0..=1.0).contains(&f("sample_off_expert")), "{r}");
+        for k in ["tf_entropy", "sample_entropy"] {
+            assert!(f(k) > 0.0 && f(k).is_finite(), "{r}");
+        }
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -55,6 +55,11 @@ pub struct Rollout {
     /// Row-steps scored, and how many of them the policy's argmax matched the expert.
     pub decisions: usize,
     pub agree: usize,
+    /// Over the scored row-steps: the sum of the policy's entropy (nats),
+    /// and how many took another action than the expert's (a sampled
+    /// rollout's exploration; a teacher-forced one's detours).
+    pub entropy: f64,
+    pub off_expert: usize,
     /// Sum over scored steps of the OG cross-entropy, divided by the batch
     /// size (DUET's normalisation); None when nothing was scored.
     pub og_loss: Option<Tensor<1>>,
@@ -126,7 +131,7 @@ fn host_mask(t: &Tensor<2, Bool>) -> Vec<bool> {
 /// Softmax probability of the stop token (index 0) over a row's valid tokens.
 fn stop_prob(row: &[f32], ok: &[bool]) -> f32 {
     let valid = || row.iter().zip(ok).filter(|(_, o)| **o).map(|(s, _)| *s);
-    let m = valid().fold(f32::NEG_INFINITY, f32::max);
+    let m = valid_max(row, ok);
     let z: f32 = valid().map(|s| (s - m).exp()).sum();
     if ok[0] {
         (row[0] - m).exp() / z
@@ -360,6 +365,8 @@ pub fn rollout_og(
             env,
             decisions: 0,
             agree: 0,
+            entropy: 0.0,
+            off_expert: 0,
             og_loss: None,
             og_targets: 0,
             og_correct: 0,
@@ -371,6 +378,7 @@ pub fn rollout_og(
     let max_step_id = model.step_embedding.weight.dims()[0] - 1;
     let mut loss: Option<Tensor<1>> = None;
     let (mut decisions, mut agree) = (0, 0);
+    let (mut entropy, mut off_expert) = (0.0, 0);
     let mut og_loss: Option<Tensor<1>> = None;
     let (mut og_targets, mut og_correct) = (0, 0);
     // Per row: (viewpoint, best object there) of the last observed step.
@@ -467,18 +475,7 @@ pub fn rollout_og(
                     // NaN-propagating max: a NaN score makes every weight
                     // NaN, so nothing is drawn and the step takes the argmax;
                     // its loss is NaN too and the trainer's NaN policy acts.
-                    let m = row
-                        .iter()
-                        .zip(ok)
-                        .filter(|(_, o)| **o)
-                        .map(|(s, _)| *s)
-                        .fold(f32::NEG_INFINITY, |a, s| {
-                            if a.is_nan() || s.is_nan() {
-                                f32::NAN
-                            } else {
-                                a.max(s)
-                            }
-                        });
+                    let m = valid_max(row, ok);
                     let w: Vec<f64> = (0..g)
                         .map(|k| {
                             if ok[k] {
@@ -494,6 +491,8 @@ pub fn rollout_og(
             if active[r] {
                 decisions += 1;
                 agree += (argmax == token_of(experts[r])) as usize;
+                off_expert += (chosen != token_of(experts[r])) as usize;
+                entropy += softmax_entropy(row, ok);
             }
             actions.push(action_of(chosen));
         }
@@ -525,11 +524,48 @@ pub fn rollout_og(
         env,
         decisions,
         agree,
+        entropy,
+        off_expert,
         og_loss,
         og_targets,
         og_correct,
         pred_objs,
     })
+}
+
+/// The largest valid score, NaN if any valid one is NaN (so that a NaN is
+/// never dropped), -inf when none is valid.
+fn valid_max(scores: &[f32], valid: &[bool]) -> f32 {
+    scores
+        .iter()
+        .zip(valid)
+        .filter(|(_, v)| **v)
+        .fold(f32::NEG_INFINITY, |a, (s, _)| {
+            if a.is_nan() || s.is_nan() {
+                f32::NAN
+            } else {
+                a.max(*s)
+            }
+        })
+}
+
+/// The entropy (nats) of the softmax over the valid entries of `scores`;
+/// NaN when a valid score is NaN, 0 when none is valid.
+fn softmax_entropy(scores: &[f32], valid: &[bool]) -> f64 {
+    let m = valid_max(scores, valid) as f64;
+    if m == f64::NEG_INFINITY {
+        return 0.0;
+    }
+    let shifted = || {
+        scores
+            .iter()
+            .zip(valid)
+            .filter(|(_, v)| **v)
+            .map(move |(s, _)| *s as f64 - m)
+    };
+    // H = log Z - E_p[s - m], with p = exp(s - m) / Z.
+    let z: f64 = shifted().map(f64::exp).sum();
+    z.ln() - shifted().map(|d| d.exp() * d).sum::<f64>() / z
 }
 
 /// Each row's move toward its detour, clearing the detours reached, those
@@ -573,6 +609,22 @@ mod tests {
         let ok = [true, true, false, true];
         assert!((stop_prob(&row, &ok) - 0.25).abs() < 1e-6);
         assert_eq!(stop_prob(&row, &[false, true, true, true]), 0.0);
+    }
+
+    #[test]
+    fn policy_entropy_is_over_valid_tokens_and_keeps_nan() {
+        // Valid probabilities 2/8, 1/8, 5/8 (token 2 masked).
+        let row = [2f32.ln(), 0.0, 100.0, 5f32.ln()];
+        let ok = [true, true, false, true];
+        let want: f64 = [0.25f64, 0.125, 0.625].iter().map(|p| -p * p.ln()).sum();
+        assert!((softmax_entropy(&row, &ok) - want).abs() < 1e-6);
+        let uniform = softmax_entropy(&[7.0, 7.0, 7.0], &[true; 3]);
+        assert!((uniform - 3f64.ln()).abs() < 1e-12);
+        assert_eq!(softmax_entropy(&[3.0, -1.0], &[true, false]), 0.0);
+        assert_eq!(softmax_entropy(&[3.0], &[false]), 0.0);
+        assert!(softmax_entropy(&[f32::NAN, 1.0], &[true, true]).is_nan());
+        assert!(softmax_entropy(&[1.0, f32::NAN], &[true, true]).is_nan());
+        assert!(stop_prob(&[1.0, f32::NAN], &[true, true]).is_nan());
     }
 
     #[test]

@@ -634,9 +634,9 @@ pub fn finetune(
                 fields: Map::new(),
             };
             let (mut og_targets, mut og_correct) = (0, 0);
-            for (feedback, weight, acc_key) in [
-                (Feedback::Teacher, f.teacher_weight, "tf_acc"),
-                (Feedback::Sample, f.sample_weight, "sample_acc"),
+            for (feedback, weight, prefix) in [
+                (Feedback::Teacher, f.teacher_weight, "tf"),
+                (Feedback::Sample, f.sample_weight, "sample"),
             ] {
                 if weight <= 0.0 {
                     continue;
@@ -650,10 +650,16 @@ pub fn finetune(
                     loss = loss + l * (weight * f.og_weight);
                 }
                 info.samples += items.len();
-                info.fields.insert(
-                    acc_key.into(),
-                    json!(r.agree as f64 / r.decisions.max(1) as f64),
-                );
+                let per_decision = |n: f64| json!(n / r.decisions.max(1) as f64);
+                // How sure the policy is, and how far its own rollouts leave
+                // the expert: what DAgger's labels can correct.
+                for (key, value) in [
+                    ("acc", per_decision(r.agree as f64)),
+                    ("entropy", per_decision(r.entropy)),
+                    ("off_expert", per_decision(r.off_expert as f64)),
+                ] {
+                    info.fields.insert(format!("{prefix}_{key}"), value);
+                }
                 og_targets += r.og_targets;
                 og_correct += r.og_correct;
             }
