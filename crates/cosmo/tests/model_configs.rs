@@ -268,6 +268,7 @@ fn every_experiment_file_reads_and_its_variants_differ() {
             "pano_order.toml",
             "pretraining.toml",
             "pretraining_aug.toml",
+            "pretraining_duet_recipe.toml",
             "pretraining_few_houses.toml",
             "pretraining_parts.toml",
             "pretraining_tasks.toml",
@@ -408,6 +409,20 @@ fn every_experiment_file_reads_and_its_variants_differ() {
         .map(|v| (&v.name, &v.config))
         .collect();
     assert_eq!(same, want);
+    // pretraining_aug.toml's cells again, and pretraining with fine-tuning on
+    // the augmented data too.
+    let duet = Experiment::from_file(&dir.join("pretraining_duet_recipe.toml")).unwrap();
+    let cells =
+        |e: &Experiment| -> Vec<_> { e.variants.iter().map(|v| v.config.clone()).collect() };
+    let aug = cells(&Experiment::from_file(&dir.join("pretraining_aug.toml")).unwrap());
+    let recipe = cells(&duet);
+    assert_eq!(
+        recipe[..3],
+        [aug[0].clone(), aug[2].clone(), aug[1].clone()]
+    );
+    let mut both = recipe[2].clone();
+    both.finetune.splits = recipe[1].finetune.splits.clone();
+    assert_eq!(recipe[3], both);
     let order = Experiment::from_file(&dir.join("pano_order.toml")).unwrap();
     let orders: Vec<PanoOrder> = order
         .variants
