@@ -7,7 +7,7 @@ mean over seeds (± std) of each seed's mean over its logged steps in the
 range, for the fields fine-tuning logs (docs/training.md): tf_acc,
 sample_acc, sample_entropy, sample_off_expert.
 
-    python3 experiments/rollout_stats.py runs/exp/pretraining_text --steps 1-100 1001-1700
+    python3 experiments/rollout_stats.py runs/exp/pretraining_text --seeds 1 2 3
 """
 
 import argparse
@@ -61,16 +61,25 @@ def mean_std(xs):
     return mean, math.sqrt(sum((x - mean) ** 2 for x in xs) / (len(xs) - 1))
 
 
-def table(root, fields, ranges):
+def cell_logs(variant, seeds):
+    """The variant's cells' logs, of the given seeds only (None: all)."""
+    logs = sorted(variant.glob("seed*/log.jsonl"))
+    if seeds is None:
+        return logs
+    return [p for p in logs if p.parent.name in {f"seed{s}" for s in seeds}]
+
+
+def table(root, fields, ranges, seeds=None):
     root = Path(root)
-    variants = sorted(p for p in root.iterdir() if p.is_dir() and any(p.glob("seed*/log.jsonl")))
+    variants = sorted(p for p in root.iterdir() if p.is_dir() and cell_logs(p, seeds))
     if not variants:
-        raise SystemExit(f"{root}: no <variant>/seed<N>/log.jsonl under it")
+        raise SystemExit(f"{root}: no <variant>/seed<N>/log.jsonl under it"
+                         + ("" if seeds is None else f" for seeds {seeds}"))
     cols = [(k, r) for r in ranges for k in fields]
     head = ["variant", "seeds"] + [f"{k} {r[0]}–{r[1]}" for k, r in cols]
     lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
     for v in variants:
-        cells = [cell_means(p, fields, ranges) for p in sorted(v.glob("seed*/log.jsonl"))]
+        cells = [cell_means(p, fields, ranges) for p in cell_logs(v, seeds)]
         row = [f"`{v.name}`", str(len(cells))]
         for c in cols:
             mean, sd = mean_std([m.get(c, math.nan) for m in cells])
@@ -85,8 +94,9 @@ def main(argv=None):
     ap.add_argument("--steps", nargs="+", type=step_range, default=[(1, 100), (1001, 1700)],
                     metavar="FIRST-LAST", help="ranges of fine-tuning steps [default: 1-100 1001-1700]")
     ap.add_argument("--fields", nargs="+", default=FIELDS, help=f"log fields [default: {' '.join(FIELDS)}]")
+    ap.add_argument("--seeds", nargs="+", type=int, metavar="N", help="only these seeds [default: all]")
     args = ap.parse_args(argv)
-    print(table(args.experiment, args.fields, args.steps))
+    print(table(args.experiment, args.fields, args.steps, args.seeds))
 
 
 if __name__ == "__main__":

@@ -39,6 +39,10 @@ def test_means_over_steps_then_over_seeds(tmp_path):
     assert text.splitlines()[0] == "| variant | seeds | tf_acc 1–2 | tf_acc 3–9 |"
     # Means 0.4 and 0.8; stds |0.3 - 0.5| / sqrt 2 and |0.9 - 0.7| / sqrt 2.
     assert rows(text) == [["`a`", "2", "0.400 ± 0.141", "0.800 ± 0.141"]]
+    text = rollout_stats.table(tmp_path, ["tf_acc"], [(1, 2), (3, 9)], seeds=[2])
+    assert rows(text) == [["`a`", "1", "0.500 ± 0.000", "0.700 ± 0.000"]]
+    with pytest.raises(SystemExit, match=r"for seeds \[7\]"):
+        rollout_stats.table(tmp_path, ["tf_acc"], [(1, 2)], seeds=[7])
 
 
 def test_a_nan_step_or_a_missing_range_stays_nan(tmp_path):
