@@ -593,7 +593,8 @@ fn empty_splits_are_refused_when_the_data_is_read() {
     );
     // Evaluating it directly (`cosmo eval --split`) is refused too, not NaN.
     let device = cosmo::burn::prelude::Device::default();
-    let model = cosmo::config::NavModelConfig::tiny().init(&device);
+    let model =
+        cosmo::train::rng::init_unseeded(|| cosmo::config::NavModelConfig::tiny().init(&device));
     assert_eq!(
         err_text(cosmo::train::evaluate::evaluate(
             &model, &data, "val_seen", 4, 0, 5, &device

@@ -253,7 +253,7 @@ fn a_detoured_teacher_walk_visits_its_detour_then_reaches_the_goal() {
     let t = Tmp::new("detours");
     let (cfg, data) = prepare(&tiny(&t.0, 0, 1)).unwrap();
     let device = Device::default();
-    let model = cfg.model.init(&device);
+    let model = cosmo::train::rng::init_unseeded(|| cfg.model.init(&device));
     let mut rng = Rng::new(11);
     let mut untouched = rng.clone();
     let train = data.split("train").unwrap();

@@ -26,6 +26,7 @@ use crate::error::CosmoError;
 use crate::model::NavModel;
 
 use super::failpoint;
+use super::rng::init_unseeded;
 use super::schedule::param_ids;
 
 const FORMAT: &str = "cosmo-checkpoint";
@@ -360,7 +361,7 @@ pub fn load_nav(
 ) -> Result<NavModel, CosmoError> {
     // The weights are read and checked before the model is allocated.
     let checked = read_verified(base, expect)?;
-    let model = checked.manifest.model_config.init(device);
+    let model = init_unseeded(|| checked.manifest.model_config.init(device));
     let phase = checked.manifest.state.get("phase");
     // Pretraining checkpoints hold the navigation model under `nav.`
     // beside the pretraining heads (see `PretrainModel`).

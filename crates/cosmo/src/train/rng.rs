@@ -13,6 +13,18 @@ pub fn burn_rng_lock() -> std::sync::MutexGuard<'static, ()> {
     BURN_RNG.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// A model built by `init` whose initial weights do not matter (a
+/// checkpoint fills them; a test compares the model with itself): its draws
+/// from burn's generator, eager in the state-space blocks and lazy in the
+/// rest, are all made now, under [`burn_rng_lock`], so that they never land
+/// in the middle of another thread's seeded initialisation and change it.
+pub fn init_unseeded<M: burn::module::Module>(init: impl FnOnce() -> M) -> M {
+    let _rng = burn_rng_lock();
+    let m = init();
+    super::schedule::materialize(&m);
+    m
+}
+
 /// SplitMix64: tiny, fast, and its whole state is one u64.
 #[derive(Clone, Debug)]
 pub struct Rng {

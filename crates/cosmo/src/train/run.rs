@@ -840,3 +840,58 @@ pub fn eval_checkpoint(
         &device,
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    use burn::module::{ModuleVisitor, Param};
+
+    use super::*;
+    use crate::config::NavModelConfig;
+
+    /// Every float parameter's values, in the module's order.
+    fn values<M: Module>(m: &M) -> Vec<Vec<f32>> {
+        struct V(Vec<Vec<f32>>);
+        impl ModuleVisitor for V {
+            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+                self.0.push(p.val().into_data().to_vec().unwrap());
+            }
+        }
+        let mut v = V(Vec::new());
+        m.visit(&mut v);
+        v.0
+    }
+
+    /// Loading a checkpoint draws from burn's generator too (initialising
+    /// the model it fills). Beside a seeded initialisation in another
+    /// thread (runs training side by side: the demo, an experiment's cells,
+    /// the test suite) those draws must not change the seeded weights.
+    #[test]
+    fn a_checkpoint_loaded_beside_a_seeded_initialisation_leaves_it_alone() {
+        let dir = std::env::temp_dir().join(format!("cosmo_fresh_{}", std::process::id()));
+        let base = dir.join("ck");
+        let cfg = NavModelConfig::tiny();
+        let cpu = crate::device::cpu();
+        checkpoint::save(&base, &cfg.init(&cpu), &cfg, None, json!({})).unwrap();
+        let weights = || values(&fresh(7, &cpu, |d| cfg.init(d)));
+        let alone = weights();
+        let done = AtomicBool::new(false);
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                while !done.load(Ordering::Relaxed) {
+                    checkpoint::load_nav(&base, Some(&cfg), &cpu).unwrap();
+                }
+            });
+            for i in 0..30 {
+                let same = weights() == alone;
+                if !same {
+                    done.store(true, Ordering::Relaxed);
+                }
+                assert!(same, "draw {i} changed by the load beside it");
+            }
+            done.store(true, Ordering::Relaxed);
+        });
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
