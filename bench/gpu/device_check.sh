@@ -4,8 +4,9 @@
 # registry, so it runs a binary built here, carried in .gpu/ (ignored by
 # git; the working tree that travels is capped at 64 MiB):
 #
-#   cargo build --release -p cosmo-cli --features gpu
+#   cargo build --release -p cosmo -p cosmo-cli --features cosmo/gpu,cosmo-cli/gpu --bin cosmo --bench fused
 #   mkdir -p .gpu && strip -o .gpu/cosmo target/release/cosmo && xz -f .gpu/cosmo   # ~13 MB
+#   strip -o .gpu/fused "$(ls -t target/release/deps/fused-* | grep -v '\.d$' | head -1)" && xz -f .gpu/fused
 #
 # and, for a machine without a Vulkan loader, Debian's loader packages in
 # .gpu/deb/ (apt-get download libvulkan1, as the device tool's README says).
@@ -36,6 +37,7 @@ bin=.gpu/cosmo
 [ -x "$bin" ] || { [ -f .gpu/cosmo.xz ] && xz -dkf .gpu/cosmo.xz; }
 [ -x "$bin" ] || bin=target/release/cosmo
 [ -x "$bin" ] || { say "no cosmo binary: build one and carry .gpu (see the top of this file)"; exit 1; }
+[ -x .gpu/fused ] || { [ -f .gpu/fused.xz ] && xz -dkf .gpu/fused.xz; }
 
 # step NAME SECONDS COMMAND...: runs COMMAND bounded; its last line, when
 # JSON, goes to results.jsonl as {"step": NAME, "result": ...}.
@@ -69,11 +71,18 @@ sed -e 's/^preset = "cosmo"/preset = "duet"/' -e 's/^name = "bench_paper"/name =
 step open 30 "$bin" info --model cosmo --device "$device" --json
 step bench_device 100 "$bin" bench --device "$device" --reps 20 --train-reps 5 --json
 step bench_cpu 60 "$bin" bench --device cpu --reps 10 --train-reps 2 --json
+# cosmo's CubeCL LayerNorm, softmax and GELU against burn's composed ops
+# (text only, in log.txt): whether the fused kernels pay on this GPU.
+if [ -x .gpu/fused ]; then
+    step fused_ops 30 env FUSED_BENCH_DEVICE="$device" FUSED_BENCH_REPS=21 .gpu/fused
+else
+    say "== fused_ops: skipped (no .gpu/fused: see the top of this file)"
+fi
 step train_b8 50 "$bin" bench train --config "$paper" --device "$device" --batch 8 --steps 10 --json
 step train_b32 70 "$bin" bench train --config "$paper" --device "$device" --batch 32 --steps 5 --json
 step duet_train_b8 70 "$bin" bench train --config "$duet" --device "$device" --batch 8 --steps 5 --json
 if python3 -c "import torch, safetensors, numpy; assert torch.cuda.is_available()" 2>/dev/null; then
-    step vs_torch_cuda 100 python3 bench/torch/compare.py --cosmo "$bin" --device cuda \
+    step vs_torch_cuda 90 python3 bench/torch/compare.py --cosmo "$bin" --device cuda \
         --cosmo-device "$device" --reps 20 --train-reps 5
 else
     say "== vs_torch_cuda: skipped (no PyTorch with CUDA, safetensors and numpy here)"

@@ -1703,6 +1703,19 @@ fn a_torch_device_needs_the_torch_build() {
     );
 }
 
+/// The device of the device tests: `COSMO_TEST_DEVICE`, else lavapipe
+/// (`vulkan:cpu`) in a `gpu` build and LibTorch's CPU (`torch`) in a
+/// `torch`-only one.
+#[cfg(any(feature = "gpu", feature = "torch"))]
+fn test_device() -> String {
+    let fallback = if cfg!(feature = "gpu") {
+        "vulkan:cpu"
+    } else {
+        "torch"
+    };
+    std::env::var("COSMO_TEST_DEVICE").unwrap_or_else(|_| fallback.into())
+}
+
 /// A command that computed on a device exits 0 every time. On lavapipe 10%
 /// to 33% of exits crashed after the output was written (exit handlers
 /// tearing down LLVM under the driver's shader-compiling threads) until the
@@ -1711,12 +1724,7 @@ fn a_torch_device_needs_the_torch_build() {
 #[cfg(any(feature = "gpu", feature = "torch"))]
 #[test]
 fn device_work_is_finished_before_the_process_exits() {
-    let fallback = if cfg!(feature = "gpu") {
-        "vulkan:cpu"
-    } else {
-        "torch"
-    };
-    let device = std::env::var("COSMO_TEST_DEVICE").unwrap_or_else(|_| fallback.into());
+    let device = test_device();
     for _ in 0..20 {
         ok(&["info", "--model", "tiny", "--json", "--device", &device]);
     }
@@ -1728,12 +1736,7 @@ fn device_work_is_finished_before_the_process_exits() {
 #[cfg(any(feature = "gpu", feature = "torch"))]
 #[test]
 fn train_on_the_gpu_then_evaluate_on_either_device() {
-    let fallback = if cfg!(feature = "gpu") {
-        "vulkan:cpu"
-    } else {
-        "torch"
-    };
-    let device = std::env::var("COSMO_TEST_DEVICE").unwrap_or_else(|_| fallback.into());
+    let device = test_device();
     let info = |d: &str| ok(&["info", "--model", "tiny", "--json", "--device", d]).json_line();
     assert_eq!(info(&device)["parameters"], info("cpu")["parameters"]);
     let t = Tmp::new("device_train");

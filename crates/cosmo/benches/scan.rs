@@ -86,16 +86,6 @@ fn row(what: &str, fused: f64, naive: f64) {
     );
 }
 
-/// The device named by `SCAN_BENCH_DEVICE` (default the CPU).
-fn device() -> Device {
-    let spec = std::env::var("SCAN_BENCH_DEVICE").unwrap_or_else(|_| "cpu".into());
-    let spec: cosmo::device::DeviceSpec = spec
-        .parse()
-        .unwrap_or_else(|e| panic!("SCAN_BENCH_DEVICE: {e}"));
-    spec.open()
-        .unwrap_or_else(|e| panic!("SCAN_BENCH_DEVICE: {e}"))
-}
-
 fn bench(bs: usize, t: usize, label: &str, dev: &Device) {
     let ad = dev.clone().autodiff();
     let x = inputs(bs, t, dev, false);
@@ -197,7 +187,7 @@ fn bench(bs: usize, t: usize, label: &str, dev: &Device) {
 }
 
 fn main() {
-    let dev = device();
+    let dev = cosmo::bench::bench_device("SCAN_BENCH_DEVICE");
     println!(
         "selective scan on {dev:?}, E = {E}, N = {N}, rayon threads = {}",
         rayon::current_num_threads()

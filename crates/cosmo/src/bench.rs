@@ -95,6 +95,15 @@ pub fn median_ms<S>(reps: usize, mut setup: impl FnMut() -> S, mut f: impl FnMut
     t[t.len() / 2]
 }
 
+/// The device an op bench runs on: the environment variable `var`, spelled
+/// as `--device` is, or the CPU; a bad spelling or a device that does not
+/// open panics naming `var` (benches have no error path).
+pub fn bench_device(var: &str) -> Device {
+    let spec = std::env::var(var).unwrap_or_else(|_| "cpu".into());
+    let spec: crate::device::DeviceSpec = spec.parse().unwrap_or_else(|e| panic!("{var}: {e}"));
+    spec.open().unwrap_or_else(|e| panic!("{var}: {e}"))
+}
+
 /// Deterministic values in [-1, 1) (an LCG; the exported inputs carry them).
 pub fn filler(n: usize, seed: u64) -> Vec<f32> {
     let mut s = seed.wrapping_mul(0x9E3779B97F4A7C15) ^ 0xD1B54A32D192ED03;

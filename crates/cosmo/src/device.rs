@@ -3,8 +3,8 @@
 //! `cpu` is burn's Flex backend with cosmo's fused CPU kernels: the default
 //! and the fast path on a CPU. With the `gpu` cargo feature, `vulkan` and
 //! `wgpu` are adapters of burn's CubeCL backend; there the selective scan
-//! runs cosmo's CubeCL kernels (`crate::scan`) and the other fused ops run
-//! as burn's composed tensor ops (see [`fused_ops_apply`]). With the `torch`
+//! and the other fused ops (`crate::fused`) run cosmo's CubeCL kernels,
+//! the matrix products burn's own. With the `torch`
 //! feature, `torch` and `torch:cuda:N` are burn's LibTorch backend, PyTorch's
 //! own CPU or CUDA kernels: every op of cosmo's runs there as composed
 //! tensor ops, the scan as its step-by-step oracle (`crate::scan::naive`).
@@ -216,11 +216,11 @@ mod opened {
     }
 }
 
-/// Whether `device` is the CPU backend, whose fused kernels (cosmo's backend
-/// extensions) apply; elsewhere the same maths runs as composed tensor ops.
-/// Without the `gpu` and `torch` features Flex is the only backend compiled in.
+/// Whether `device` is the CPU backend (Flex), where threads side by side
+/// and the inference linear pay. Without the `gpu` and `torch` features Flex
+/// is the only backend compiled in.
 #[inline]
-pub fn fused_ops_apply(device: &Device) -> bool {
+pub fn is_cpu(device: &Device) -> bool {
     #[cfg(any(feature = "gpu", feature = "torch"))]
     {
         matches!(
@@ -235,7 +235,8 @@ pub fn fused_ops_apply(device: &Device) -> bool {
     }
 }
 
-/// Whether `device` is LibTorch's, which has none of cosmo's kernels.
+/// Whether `device` is LibTorch's, which has none of cosmo's kernels: there
+/// every op is composed.
 #[inline]
 pub fn is_torch(device: &Device) -> bool {
     #[cfg(feature = "torch")]

@@ -98,7 +98,7 @@ impl Par {
     /// marked.
     pub fn for_weights<const D: usize>(weight: Tensor<D>) -> Self {
         // Threads side by side pay on the CPU backend only.
-        let cpu = crate::device::fused_ops_apply(&weight.device());
+        let cpu = crate::device::is_cpu(&weight.device());
         let autodiff = weight.into_dispatch().autodiff != Default::default();
         Self {
             side_by_side: cpu

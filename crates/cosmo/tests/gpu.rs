@@ -75,9 +75,9 @@ fn close(what: &str, got: &[f32], want: &[f32], tol: f32) {
 #[test]
 fn the_device_is_not_the_cpu_backend() {
     assert!(gpu_spec() != DeviceSpec::Cpu);
-    assert!(!cosmo::device::fused_ops_apply(&gpu()));
-    assert!(cosmo::device::fused_ops_apply(&cpu()));
-    assert!(cosmo::device::fused_ops_apply(&cpu().autodiff()));
+    assert!(!cosmo::device::is_cpu(&gpu()));
+    assert!(cosmo::device::is_cpu(&cpu()));
+    assert!(cosmo::device::is_cpu(&cpu().autodiff()));
 }
 
 /// `f` of one input on both devices (given the device, autodiff or not):
@@ -121,18 +121,40 @@ fn activations_equal_the_cpu_kernels() {
             fused::softplus(x.mul_scalar(30.0), beta)
         });
     }
+    // More elements than one workgroup holds, read through a transpose.
+    op_on_both("gelu, transposed", [40, 130], 6, |x, _| {
+        fused::gelu(x.mul_scalar(3.0).transpose()).transpose()
+    });
+}
+
+/// softmax(x scale + mask) with `mask` = 0 or -1e9 as `keep(item, query,
+/// key)` says, broadcast over the heads.
+fn softmax_case(shape: [usize; 4], seed: u64, keep: impl Fn(usize, usize, usize) -> bool) {
+    let [b, _, q, s] = shape;
+    let mask: Vec<f32> = (0..b * q * s)
+        .map(|i| match keep(i / (q * s), i / s % q, i % s) {
+            true => 0.0,
+            false => -1e9,
+        })
+        .collect();
+    op_on_both(
+        &format!("masked softmax {shape:?}"),
+        shape,
+        seed,
+        |x, dev| {
+            let m = Tensor::<1>::from_floats(mask.as_slice(), dev).reshape([b, 1, q, s]);
+            fused::masked_softmax_fused(x.mul_scalar(4.0), 0.125, m)
+        },
+    );
 }
 
 #[test]
 fn masked_softmax_equals_the_cpu_kernel() {
-    let [b, h, q, s] = [2, 3, 4, 9];
     // Item 0 attends to 6 keys, item 1 to all 9.
-    let mask: Vec<f32> = (0..b * s)
-        .map(|i| if i / s == 0 && i % s >= 6 { -1e9 } else { 0.0 })
-        .collect();
-    op_on_both("masked softmax", [b, h, q, s], 5, |x, dev| {
-        let m = Tensor::<1>::from_floats(mask.as_slice(), dev).reshape([b, 1, 1, s]);
-        fused::masked_softmax_fused(x.mul_scalar(4.0), 0.125, m)
+    softmax_case([2, 3, 4, 9], 5, |item, _, key| item == 1 || key < 6);
+    // Rows longer than a workgroup's units, masked per query.
+    softmax_case([2, 2, 3, 300], 6, |item, query, key| {
+        key < 100 * (query + 1) - 37 * item
     });
 }
 
@@ -153,6 +175,15 @@ fn layer_norm_and_linear_equal_the_cpu_kernels() {
             &ln.clone().to_device(dev),
             x.mul_scalar(3.0).add_scalar(0.5),
         )
+    });
+    // Rows longer than a workgroup's units (the paper's hidden size is 768).
+    let wide = 600;
+    let mut ln_wide = LayerNormConfig::new(wide).init(&cpu());
+    ln_wide.gamma = Param::from_tensor(
+        Tensor::<1>::from_floats(filler(wide, 11).as_slice(), &cpu()).add_scalar(1.0),
+    );
+    op_on_both("layer norm, wide rows", [3, 7, wide], 12, |x, dev| {
+        fused::layer_norm(&ln_wide.clone().to_device(dev), x.mul_scalar(2.0))
     });
     // d -> n -> d, so that the one-input helper serves the linear too.
     let (lin, back) = (

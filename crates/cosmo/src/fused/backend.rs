@@ -1,6 +1,7 @@
-//! The fused ops as a burn backend extension: CPU kernels for Flex, and
-//! hand-written backward passes registered for `Autodiff<Flex>` (the
-//! inference linear has none: under autodiff it is burn's).
+//! The fused ops as a burn backend extension: CPU kernels for Flex (CubeCL
+//! kernels for the GPU backend are in `super::cube`), and hand-written
+//! backward passes registered for `Autodiff` of either (the inference
+//! linear has none: under autodiff it is burn's).
 
 use super::{kernels, linear};
 use burn::backend::autodiff::{
@@ -14,10 +15,11 @@ use burn::backend::{backend_extension, tensor::FloatTensor, Flex, TensorMetadata
 use burn::tensor::{DType, Shape, TensorData};
 use burn_flex::FlexTensor;
 
-/// Backends with fused LayerNorm, GELU, SiLU, softplus and masked softmax. Implemented for
-/// `Flex` and `Autodiff<Flex, _>`; reach them through the functions of
-/// [`super`], which fall back to composed ops where these do not apply.
-#[backend_extension(Autodiff, Flex)]
+/// Backends with fused LayerNorm, GELU, SiLU, softplus and masked softmax.
+/// Implemented for `Flex`, for CubeCL's backend with the `gpu` feature, and
+/// for `Autodiff` of either; reach them through the functions of [`super`],
+/// which fall back to composed ops where these do not apply.
+#[backend_extension(Autodiff, Flex, Cube: cfg(feature = "gpu"))]
 pub trait FusedBackend: burn::backend::Backend {
     /// LayerNorm over the last dim; gamma, beta are `[d]`.
     fn fused_layer_norm(

@@ -5,10 +5,11 @@
 //! [`mod@linear`] (gemm without its weight copy, shared over two cores).
 //!
 //! f32 tensors on the CPU run the kernels of [`kernels`] ([`FusedBackend`],
-//! for Flex and `Autodiff<Flex>` with hand-written backward passes); other
+//! for Flex and `Autodiff<Flex>` with hand-written backward passes), on the
+//! GPU backend (the `gpu` feature) CubeCL kernels of the same maths. Other
 //! dtypes (the f64 gradient checks), shapes the kernels do not cover and
-//! other devices (a GPU: [`crate::device`]) fall back to burn's composed
-//! ops, which are also the test oracle.
+//! LibTorch ([`crate::device`]) fall back to burn's composed ops, which are
+//! also the test oracle.
 //!
 //! burn 0.22.1 itself has fused forward kernels for Flex (`layer_norm`,
 //! `softmax`, `gelu` via libm's scalar erff), but under Autodiff only GELU
@@ -27,6 +28,8 @@
 //! threading: the output is a fresh contiguous tensor like the composed one.
 
 mod backend;
+#[cfg(feature = "gpu")]
+mod cube;
 pub mod kernels;
 pub mod linear;
 
@@ -42,9 +45,10 @@ fn f32s(ts: &[DType]) -> bool {
     ts.iter().all(|&d| d == DType::F32)
 }
 
-/// The fused kernels apply: f32 tensors on the CPU backend.
+/// The fused kernels apply: f32 tensors on a backend with them (all but
+/// LibTorch).
 fn fusable<const D: usize>(x: &Tensor<D>, ts: &[DType]) -> bool {
-    f32s(ts) && crate::device::fused_ops_apply(&x.device())
+    f32s(ts) && !crate::device::is_torch(&x.device())
 }
 
 /// The epsilon of a burn `LayerNorm`. The field is private in burn 0.22.1;

@@ -425,7 +425,7 @@ fn fresh<M: burn::module::Module>(
         materialize(&m);
         m
     };
-    if crate::device::fused_ops_apply(device) {
+    if crate::device::is_cpu(device) {
         return m;
     }
     // Dropout draws from the device's own generator.
@@ -855,7 +855,8 @@ mod tests {
         struct V(Vec<Vec<f32>>);
         impl ModuleVisitor for V {
             fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-                self.0.push(p.val().into_data().to_vec().unwrap());
+                self.0
+                    .push(p.val().into_data().try_to_vec::<f32>().unwrap());
             }
         }
         let mut v = V(Vec::new());
