@@ -128,9 +128,16 @@ fn activations_equal_the_cpu_kernels() {
 }
 
 /// softmax(x scale + mask) with `mask` = 0 or -1e9 as `keep(item, query,
-/// key)` says, broadcast over the heads.
-fn softmax_case(shape: [usize; 4], seed: u64, keep: impl Fn(usize, usize, usize) -> bool) {
-    let [b, _, q, s] = shape;
+/// key)` says, broadcast over the heads, and over the queries too unless
+/// `per_query`.
+fn softmax_case(
+    shape: [usize; 4],
+    seed: u64,
+    per_query: bool,
+    keep: impl Fn(usize, usize, usize) -> bool,
+) {
+    let [b, _, queries, s] = shape;
+    let q = if per_query { queries } else { 1 };
     let mask: Vec<f32> = (0..b * q * s)
         .map(|i| match keep(i / (q * s), i / s % q, i % s) {
             true => 0.0,
@@ -151,9 +158,9 @@ fn softmax_case(shape: [usize; 4], seed: u64, keep: impl Fn(usize, usize, usize)
 #[test]
 fn masked_softmax_equals_the_cpu_kernel() {
     // Item 0 attends to 6 keys, item 1 to all 9.
-    softmax_case([2, 3, 4, 9], 5, |item, _, key| item == 1 || key < 6);
+    softmax_case([2, 3, 4, 9], 5, false, |item, _, key| item == 1 || key < 6);
     // Rows longer than a workgroup's units, masked per query.
-    softmax_case([2, 2, 3, 300], 6, |item, query, key| {
+    softmax_case([2, 2, 3, 300], 6, true, |item, query, key| {
         key < 100 * (query + 1) - 37 * item
     });
 }

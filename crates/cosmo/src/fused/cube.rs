@@ -305,10 +305,8 @@ fn act_kernel<F: Float>(
             if !over {
                 r = r * sigmoid::<F>(t);
             }
-        } else {
-            if !over {
-                r = (cubecl::prelude::max(t, F::new(0.0)) + (-t.abs()).exp().log1p()) / b;
-            }
+        } else if !over {
+            r = (cubecl::prelude::max(t, F::new(0.0)) + (-t.abs()).exp().log1p()) / b;
         }
     }
     out[i] = r;
@@ -328,13 +326,18 @@ fn dtype(t: &Ct) -> ElemType {
 /// 32nd element; the tree takes five barriers.
 const ROW_UNITS: usize = 32;
 
-/// One cube of [`ROW_UNITS`] per row of `rows`.
-fn row_launch(t: &Ct, rows: usize) -> (CubeCount, CubeDim) {
+/// One cube of [`ROW_UNITS`] per row of length `n` of t; None when t has
+/// no rows (nothing to launch).
+fn row_launch(t: &Ct, n: usize) -> Option<(CubeCount, CubeDim)> {
+    let rows = t.shape().num_elements() / n.max(1);
+    if rows == 0 || n == 0 {
+        return None;
+    }
     let dim = CubeDim::new_1d(ROW_UNITS as u32);
-    (
+    Some((
         cubecl::calculate_cube_count_elemwise(&t.client, rows * ROW_UNITS, dim),
         dim,
-    )
+    ))
 }
 
 fn last_dim(t: &Ct) -> usize {
@@ -352,8 +355,7 @@ fn act(x: Ct, gy: Option<Ct>, act: u32, beta: f64) -> Ct {
         return out;
     }
     let backward = gy.is_some();
-    // A distinct placeholder: a buffer bound twice in one launch may not be
-    // written.
+    // Forward, a one-element placeholder for the unread gy.
     let gy = gy.map_or_else(
         || empty_device_contiguous_dtype(x.client.clone(), x.device.clone(), [1].into(), x.dtype),
         into_contiguous,
@@ -381,11 +383,9 @@ impl FusedBackend for CubeBackend {
         let d = gamma.shape().num_elements();
         assert_eq!(last_dim(&x), d, "gamma must be [d]");
         let y = empty_like(&x);
-        let rows = x.shape().num_elements() / d.max(1);
-        if rows == 0 || d == 0 {
+        let Some((count, dim)) = row_launch(&x, d) else {
             return y;
-        }
-        let (count, dim) = row_launch(&x, rows);
+        };
         layer_norm_kernel::launch(
             &x.client,
             count,
@@ -418,12 +418,9 @@ impl FusedBackend for CubeBackend {
         // A stride-0 view where the mask broadcasts: read in place.
         let mask = CubeBackend::float_expand(mask, x.shape());
         let y = empty_like(&x);
-        let n = last_dim(&x);
-        let rows = x.shape().num_elements() / n.max(1);
-        if rows == 0 || n == 0 {
+        let Some((count, dim)) = row_launch(&x, last_dim(&x)) else {
             return y;
-        }
-        let (count, dim) = row_launch(&x, rows);
+        };
         masked_softmax_kernel::launch(
             &x.client,
             count,
@@ -448,9 +445,7 @@ impl FusedGradKernels for CubeBackend {
         let [x, gamma, gy] = [x, gamma, gy].map(into_contiguous);
         let d = gamma.shape().num_elements();
         let (dx, gxhat) = (empty_like(&x), empty_like(&x));
-        let rows = x.shape().num_elements() / d.max(1);
-        if rows > 0 && d > 0 {
-            let (count, dim) = row_launch(&x, rows);
+        if let Some((count, dim)) = row_launch(&x, d) {
             layer_norm_backward_kernel::launch(
                 &x.client,
                 count,
@@ -466,6 +461,7 @@ impl FusedGradKernels for CubeBackend {
             );
         }
         // dgamma, dbeta: the sums over rows of gy xhat and gy.
+        let rows = x.shape().num_elements() / d.max(1);
         let over_rows = |t: Ct| {
             let t = CubeBackend::float_reshape(t, Shape::from(vec![rows, d]));
             CubeBackend::float_reshape(CubeBackend::float_sum_dim(t, 0), gamma.shape())
@@ -489,12 +485,9 @@ impl FusedGradKernels for CubeBackend {
     fn fused_masked_softmax_backward(y: Ct, gy: Ct, scale: f64) -> Ct {
         let [y, gy] = [y, gy].map(into_contiguous);
         let dz = empty_like(&y);
-        let n = last_dim(&y);
-        let rows = y.shape().num_elements() / n.max(1);
-        if rows == 0 || n == 0 {
+        let Some((count, dim)) = row_launch(&y, last_dim(&y)) else {
             return dz;
-        }
-        let (count, dim) = row_launch(&y, rows);
+        };
         masked_softmax_backward_kernel::launch(
             &y.client,
             count,
