@@ -61,8 +61,8 @@ say "== machine"
   nproc; "$bin" --version; } 2>&1 | tee -a "$log"
 python3 -c "import torch; print('torch', torch.__version__, 'cuda', torch.cuda.is_available())" 2>&1 | tee -a "$log"
 
-# Each step is bounded so that the whole run takes at most 8 minutes, which
-# leaves a lease of 15 room for the start and one rerun.
+# Each step is bounded (the bounds sum to 545 s, about 9 minutes), which
+# leaves a lease of 15 room for the start and most of a rerun.
 paper=configs/bench_paper_synth.toml
 duet=$(mktemp --suffix=.toml)
 trap 'rm -f "$duet"' EXIT
@@ -70,7 +70,9 @@ sed -e 's/^preset = "cosmo"/preset = "duet"/' -e 's/^name = "bench_paper"/name =
     "$paper" >"$duet"
 step open 30 "$bin" info --model cosmo --device "$device" --json
 step bench_device 100 "$bin" bench --device "$device" --reps 20 --train-reps 5 --json
-step bench_cpu 60 "$bin" bench --device cpu --reps 10 --train-reps 2 --json
+# Mixed precision (the products in f16, docs/gpu.md): against the f32 line above.
+step bench_device_f16 45 "$bin" bench --device "$device" --precision f16 --reps 10 --train-reps 3 --json
+step bench_cpu 40 "$bin" bench --device cpu --reps 10 --train-reps 2 --json
 # cosmo's CubeCL LayerNorm, softmax and GELU against burn's composed ops
 # (text only, in log.txt): whether the fused kernels pay on this GPU.
 if [ -x .gpu/fused ]; then
@@ -79,10 +81,11 @@ else
     say "== fused_ops: skipped (no .gpu/fused: see the top of this file)"
 fi
 step train_b8 50 "$bin" bench train --config "$paper" --device "$device" --batch 8 --steps 10 --json
-step train_b32 70 "$bin" bench train --config "$paper" --device "$device" --batch 32 --steps 5 --json
-step duet_train_b8 70 "$bin" bench train --config "$duet" --device "$device" --batch 8 --steps 5 --json
+step train_b32 60 "$bin" bench train --config "$paper" --device "$device" --batch 32 --steps 5 --json
+step train_b32_f16 50 "$bin" bench train --config "$paper" --device "$device" --precision f16 --batch 32 --steps 5 --json
+step duet_train_b8 60 "$bin" bench train --config "$duet" --device "$device" --batch 8 --steps 5 --json
 if python3 -c "import torch, safetensors, numpy; assert torch.cuda.is_available()" 2>/dev/null; then
-    step vs_torch_cuda 90 python3 bench/torch/compare.py --cosmo "$bin" --device cuda \
+    step vs_torch_cuda 80 python3 bench/torch/compare.py --cosmo "$bin" --device cuda \
         --cosmo-device "$device" --reps 20 --train-reps 5
 else
     say "== vs_torch_cuda: skipped (no PyTorch with CUDA, safetensors and numpy here)"

@@ -12,7 +12,9 @@
 //! - run folders are `OUT/<run.name>` for `demo`, `train` and `pretrain`
 //!   alike ([`run_folder`]);
 //! - where the network computes is `--device` ([`DEVICE_HELP`]), overriding
-//!   a preset's `run.device` (and `--devices` on the commands that train).
+//!   a preset's `run.device` (and `--devices` on the commands that train),
+//!   and in what type its matrix products compute `--precision`
+//!   ([`PRECISION_HELP`], `run.precision`).
 //!
 //! Renamed flags keep their old spelling as a hidden clap `alias` for one
 //! release: `score --export`, `eval --submit` and `bench --export` are now
@@ -48,6 +50,30 @@ impl DeviceArg {
     /// The device, opened (an error naming the feature or the driver).
     pub fn open(self) -> anyhow::Result<cosmo::burn::prelude::Device> {
         Ok(self.device.unwrap_or_default().open()?)
+    }
+}
+
+/// Help of every `--precision` flag.
+pub const PRECISION_HELP: &str = "What the matrix products compute in: f32, or f16 or bf16 with the weights and everything else (LayerNorm, softmax, the scan, the loss) in f32, as PyTorch's autocast does; f16 trains with a dynamic loss scale. A device without the type's arithmetic is an error (bf16 on Vulkan; f16 and bf16 on the CPU compute but gain no speed there) [default: the preset's run.precision, else f32]";
+
+/// `--precision`, parsed by `cosmo::precision::Precision`.
+#[derive(clap::Args, Clone, Copy, Debug, Default)]
+pub struct PrecisionArg {
+    #[arg(long, value_name = "TYPE", help = PRECISION_HELP)]
+    pub precision: Option<cosmo::precision::Precision>,
+}
+
+impl PrecisionArg {
+    /// `--precision` replaces the preset's `run.precision`.
+    pub fn apply(self, cfg: &mut cosmo::train::runconfig::RunConfig) {
+        if let Some(p) = self.precision {
+            cfg.run.precision = p;
+        }
+    }
+
+    /// The precision where no preset is read (f32 by default).
+    pub fn get(self) -> cosmo::precision::Precision {
+        self.precision.unwrap_or_default()
     }
 }
 

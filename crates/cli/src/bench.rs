@@ -87,6 +87,8 @@ pub struct Args {
     pub device: crate::args::DeviceArg,
     #[command(flatten)]
     pub devices: crate::args::DevicesArg,
+    #[command(flatten)]
+    pub precision: crate::args::PrecisionArg,
 }
 
 /// compare.py in the checkout this binary was built from, or under the
@@ -133,6 +135,7 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
         None => RunConfig::from_toml_str(cosmo::train::demo::COSMO_TOML, "<demo preset>")?,
     };
     a.device.apply(&mut cfg);
+    a.precision.apply(&mut cfg);
     if let Some(b) = a.batch {
         (cfg.pretrain.batch, cfg.finetune.batch) = (b as usize, b as usize);
     }
@@ -164,6 +167,7 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
             serde_json::json!({
                 "config": cfg.run.name, "device": cfg.run.device.to_string(),
                 "devices": cfg.run.devices.iter().map(|d| d.to_string()).collect::<Vec<_>>(),
+                "precision": cfg.run.precision.to_string(),
                 "threads": threads, "steps": a.steps,
                 "batch": cfg.finetune.batch,
                 "pretrain_samples_per_s": pre, "finetune_samples_per_s": ft,
@@ -182,8 +186,8 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
             .join(" + "),
     };
     println!(
-        "{} on {on} ({} threads), {} steps per phase",
-        cfg.run.name, threads, a.steps
+        "{} on {on} ({} threads, {}), {} steps per phase",
+        cfg.run.name, threads, cfg.run.precision, a.steps
     );
     if let Some(p) = pre {
         println!(
@@ -215,6 +219,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "--batch and --devices time training: use them with `cosmo bench train`"
     );
     if a.vs_torch {
+        anyhow::ensure!(
+            a.precision.get() == cosmo::precision::Precision::F32,
+            "--vs-torch compares f32 outputs to 1e-4: leave --precision out"
+        );
         return vs_torch(&a);
     }
     if let Some(dir) = &a.out {
@@ -223,7 +231,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     if let Some(part) = a.only {
         let part = part.name();
-        let ms = bench::run_one(part, a.reps, a.train_reps, &a.device.open()?)
+        let device = a.device.device.unwrap_or_default();
+        let ms = bench::run_one(part, a.reps, a.train_reps, device, a.precision.get())?
             .with_context(|| format!("cosmo::bench::run_one knows no `{part}`"))?;
         if a.json {
             println!("{}", serde_json::json!({ "part": part, "median_ms": ms }));
@@ -238,15 +247,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             nav: a.reps,
             train: a.train_reps,
         },
-        &a.device.device.unwrap_or_default(),
+        a.device.device.unwrap_or_default(),
+        a.precision.get(),
     )?;
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
         return Ok(());
     }
     println!(
-        "{} on {}, {} threads, medians (ms)",
-        r.model, r.backend, r.threads
+        "{} on {}, {} threads, {}, medians (ms)",
+        r.model, r.backend, r.threads, r.precision
     );
     let rows = [
         (

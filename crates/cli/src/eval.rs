@@ -37,6 +37,8 @@ pub struct Args {
     pub json: bool,
     #[command(flatten)]
     pub device: crate::args::DeviceArg,
+    #[command(flatten)]
+    pub precision: crate::args::PrecisionArg,
 }
 
 /// The run folder `checkpoint` lies in, when it is one (holds config.toml).
@@ -60,6 +62,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         cfg.run.out_dir = dir;
     }
     a.device.apply(&mut cfg);
+    a.precision.apply(&mut cfg);
     let (cfg, mut data) = prepare(&cfg).map_err(|e| e.in_file(&a.config))?;
     let r = eval_checkpoint(&cfg, &data, &a.checkpoint, &a.split)?;
     // REVERIE: predictions carry predObjId (the best OG score at the final

@@ -47,6 +47,8 @@ pub struct Args {
     pub device: crate::args::DeviceArg,
     #[command(flatten)]
     pub devices: crate::args::DevicesArg,
+    #[command(flatten)]
+    pub precision: crate::args::PrecisionArg,
 }
 
 /// `--nan-policy` values.
@@ -73,10 +75,11 @@ impl Args {
         crate::args::run_folder(&mut cfg, self.out.as_deref());
         self.device.apply(&mut cfg);
         self.devices.apply(&mut cfg, &self.config)?;
+        self.precision.apply(&mut cfg);
         // A device that cannot open fails here, before the folder is claimed.
         cfg.run.open_devices().with_context(|| {
             format!(
-                "{}: run.device / run.devices (or --device / --devices)",
+                "{}: run.device / run.devices / run.precision (or --device / --devices / --precision)",
                 self.config.display()
             )
         })?;

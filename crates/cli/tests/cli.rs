@@ -1592,6 +1592,74 @@ fn device_flags_are_checked_before_anything_is_written() {
     assert!(!run.exists(), "nothing written for a bad device");
 }
 
+/// `--precision` and `run.precision` are checked before anything is
+/// written; a run trained in bf16 records it in its config, resumes at
+/// another precision, and its checkpoint evaluates at any.
+#[test]
+fn precision_flags_are_checked_first_and_recorded() {
+    usage(
+        &["train", "--config", "x.toml", "--precision", "fp16"],
+        "unknown precision `fp16`: expected f32, f16 or bf16",
+    );
+    usage(
+        &["bench", "--precision", "half"],
+        "unknown precision `half`",
+    );
+    fails(
+        &["bench", "--vs-torch", "--precision", "f16"],
+        &["--vs-torch compares f32"],
+    );
+    let t = Tmp::new("precision");
+    let cfg = t.join("tiny.toml");
+    let run = t.join("run");
+    let bad = preset(&run, 0, 1, 4).replace("seed = 3\n", "seed = 3\nprecision = \"f8\"\n");
+    write(&cfg, &bad);
+    fails(
+        &["train", "--config", &arg(&cfg)],
+        &["tiny.toml", "run.precision", "unknown precision `f8`"],
+    );
+    assert!(!run.exists(), "nothing written for a bad precision");
+    write(&cfg, &preset(&run, 0, 2, 4));
+    let c = arg(&cfg);
+    let j = ok(&[
+        "train",
+        "--config",
+        &c,
+        "--precision",
+        "bf16",
+        "--quiet",
+        "--json",
+    ])
+    .json_line();
+    assert_eq!(j["finetune"]["steps"], 2, "{j}");
+    let saved = read(&run.join("config.toml"));
+    assert!(saved.contains(r#"precision = "bf16""#), "{saved}");
+    let ckpt = arg(&run.join("last"));
+    for p in ["f32", "f16", "bf16"] {
+        let e = ok(&[
+            "eval",
+            "--config",
+            &c,
+            "--checkpoint",
+            &ckpt,
+            "--precision",
+            p,
+            "--json",
+        ])
+        .json_line();
+        assert!(e["sr"].is_number(), "{p}: {e}");
+    }
+    ok(&[
+        "train",
+        "--config",
+        &c,
+        "--resume",
+        "--precision",
+        "f32",
+        "--quiet",
+    ]);
+}
+
 /// `--devices` trains data-parallel and the run folder's config records the
 /// list; a list the batch cannot be split over is an error naming the file
 /// and the key before anything is written; `--device` and `--devices`
@@ -1690,6 +1758,45 @@ fn a_gpu_device_needs_the_gpu_build() {
         "--quiet",
     ]);
     assert!(run.join("last.json").is_file());
+}
+
+/// A device without a half type's arithmetic refuses that precision by
+/// name before anything is written: lavapipe has f16's, not bf16's.
+#[cfg(feature = "gpu")]
+#[test]
+fn a_device_without_bf16_refuses_precision_bf16() {
+    let needles = ["vulkan:cpu", "no bf16 arithmetic", "use f16 or f32"];
+    fails(
+        &[
+            "bench",
+            "--only",
+            "nav1",
+            "--device",
+            "vulkan:cpu",
+            "--precision",
+            "bf16",
+        ],
+        &needles,
+    );
+    let t = Tmp::new("device_bf16");
+    let cfg = t.join("tiny.toml");
+    let run = t.join("run");
+    write(&cfg, &preset(&run, 0, 1, 4));
+    let train = [
+        "train",
+        "--config",
+        &arg(&cfg),
+        "--device",
+        "vulkan:cpu",
+        "--precision",
+        "bf16",
+    ];
+    let o = fails(&train, &needles);
+    assert!(o.stderr.contains("run.precision"), "{}", o.stderr);
+    assert!(
+        !run.exists(),
+        "nothing written for a precision the device lacks"
+    );
 }
 
 /// Without `--features torch` a LibTorch device is an error naming the

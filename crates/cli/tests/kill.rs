@@ -404,3 +404,98 @@ fn a_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint() {
     assert_eq!(a[..2], b[..2]);
     assert_ne!(tensors(&want, "last"), tensors(&run, "last"));
 }
+
+/// Replays the loss scaler over a run's log (steps 1..=STEPS of fine-tuning,
+/// each a loss record or an overflow record, with the scale it ran at):
+/// 2^16 to start, halved after each overflow. Returns the steps that
+/// overflowed and the scale and good-step count the run ends with.
+fn replay_loss_scale(log: &Path) -> (Vec<u64>, Value) {
+    let log = records(log);
+    let (mut scale, mut good, mut overflowed) = (65536.0, 0u64, Vec::new());
+    for step in 1..=STEPS {
+        let rec = log
+            .iter()
+            .find(|r| r["phase"] == "finetune" && r["step"] == step && r.get("eval").is_none())
+            .unwrap_or_else(|| panic!("no record of step {step}"));
+        assert_eq!(rec["loss_scale"], Value::from(scale), "step {step}: {rec}");
+        if rec["overflow"] == true {
+            assert!(
+                rec.get("loss").is_none(),
+                "step {step}: an overflowed step has no loss"
+            );
+            (scale, good) = (scale / 2.0, 0);
+            overflowed.push(step);
+        } else {
+            assert!(rec["loss"].is_f64(), "step {step}: {rec}");
+            good += 1;
+        }
+    }
+    (
+        overflowed,
+        serde_json::json!({"scale": scale, "good_steps": good}),
+    )
+}
+
+#[test]
+fn an_f16_overflow_skips_its_step_halves_the_loss_scale_and_a_resume_keeps_it() {
+    let t = Tmp::new("f16");
+    let f16_preset = |dir: &Path| {
+        let cfg = preset(dir);
+        let text = common::read(&cfg);
+        let f16 = text.replace("[run]\n", "[run]\nprecision = \"f16\"\n");
+        assert_ne!(f16, text, "the shared preset changed:\n{text}");
+        common::write(&cfg, &f16);
+        cfg
+    };
+    // The 3rd step's gradients overflow f16 (its scaled loss times 1e30);
+    // at 2^16 the tiny model's may overflow by themselves too.
+    let dir = t.0.join("whole");
+    let cfg = f16_preset(&dir);
+    let whole = dir.join("run");
+    let d = train(&cfg, &[], Some("f16-overflow@3"));
+    assert_eq!(
+        d.code, 0,
+        "an overflow is a scaler's everyday work:\n{}",
+        d.stderr
+    );
+    let (overflowed, end) = replay_loss_scale(&whole.join("log.jsonl"));
+    assert!(overflowed.contains(&3), "overflowed at {overflowed:?}");
+    assert!(
+        overflowed.len() < STEPS as usize - 1,
+        "overflowed at {overflowed:?}"
+    );
+    let state = |run: &Path| manifest(run, "last")["state"].clone();
+    assert_eq!(state(&whole)["loss_scale"], end);
+    // Before any update, the loss is the f32 run's to f16's accuracy.
+    let f32_run = reference(&t.0.join("f32"));
+    let (first, first_f16) = (
+        losses(&f32_run.join("log.jsonl"))[0],
+        losses(&whole.join("log.jsonl"))[0],
+    );
+    assert_eq!((first.0, first_f16.0), (1, 1));
+    let rel = ((first_f16.1 - first.1) / first.1).abs();
+    assert!(
+        rel > 0.0 && rel < 1e-2,
+        "step 1: f16 loss {} vs f32 {}",
+        first_f16.1,
+        first.1
+    );
+    // Killed after the checkpoint of step 4 and resumed: the scale and its
+    // count go on from the checkpoint (2^16 again would give the same
+    // losses, scaling by a power of two being exact, so the log and the
+    // state are what show it).
+    let dir = t.0.join("killed");
+    let cfg = f16_preset(&dir);
+    let run = dir.join("run");
+    kill(
+        &cfg,
+        &run,
+        false,
+        At::Point("checkpoint:last:manifest@2,f16-overflow@3"),
+    );
+    assert_eq!(state(&run)["step"], 4);
+    train_ok(&cfg, &["--resume"]);
+    same_run(&whole, &run, "f16, killed after the overflow and resumed");
+    assert_eq!(replay_loss_scale(&run.join("log.jsonl")), (overflowed, end));
+    assert_eq!(state(&run)["loss_scale"], state(&whole)["loss_scale"]);
+}

@@ -8,7 +8,8 @@
 use cosmo::bench::{self, Repeats};
 
 fn main() {
-    let r = bench::run(Repeats::default(), &Default::default()).expect("the CPU device opens");
+    let r = bench::run(Repeats::default(), Default::default(), Default::default())
+        .expect("the CPU device opens");
     println!(
         "COSMO, {} backend, {} threads, medians (ms)",
         r.backend, r.threads

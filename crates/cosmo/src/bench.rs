@@ -20,8 +20,10 @@ use vln::batch::{MapBatch, NodeKind, PanoBatch, TextBatch};
 
 use crate::branch::StageText;
 use crate::config::NavModelConfig;
+use crate::device::DeviceSpec;
 use crate::error::CosmoError;
 use crate::model::{EpisodeState, NavModel};
+use crate::precision::Precision;
 use crate::probe::{probe_step, probe_text, PROBE_VISITED};
 
 /// Steps of the teacher-forced training episode.
@@ -52,6 +54,9 @@ pub struct BenchReport {
     pub model: String,
     /// `burn-flex` on the CPU, else the device as `--device` spells it.
     pub backend: String,
+    /// What the matrix products computed in (`--precision`; see
+    /// [`crate::precision`]): f32, f16 or bf16.
+    pub precision: String,
     pub threads: usize,
     pub repeats: Repeats,
     /// Text encoder plus the branches' once-per-episode text parts, 8 x 40 tokens.
@@ -365,19 +370,25 @@ pub fn threads() -> usize {
     rayon::current_num_threads()
 }
 
-/// The whole report on `device` (weights initialised on the CPU, so that
-/// every device runs the same model).
-pub fn run(reps: Repeats, device: &crate::device::DeviceSpec) -> Result<BenchReport, CosmoError> {
+/// The whole report on `device` in `precision`'s scope (weights initialised
+/// on the CPU, so that every device runs the same model). The training step
+/// is timed without a loss scale (one multiply by a scalar, at f16).
+pub fn run(
+    reps: Repeats,
+    spec: DeviceSpec,
+    precision: Precision,
+) -> Result<BenchReport, CosmoError> {
     let cfg = bench_config();
-    let spec = *device;
-    let device = spec.open()?;
+    let device = spec.open_for(precision)?;
     let model = cfg.init(&crate::device::cpu()).to_device(&device);
+    let _autocast = crate::precision::scope(precision);
     let mut r = BenchReport {
         model: "cosmo".into(),
         backend: match spec {
-            crate::device::DeviceSpec::Cpu => "burn-flex".into(),
+            DeviceSpec::Cpu => "burn-flex".into(),
             gpu => gpu.to_string(),
         },
+        precision: precision.to_string(),
         threads: threads(),
         repeats: reps,
         text_encode_ms_b1: text_encode_ms(&model, 1, reps.text, &device),
@@ -394,17 +405,26 @@ pub fn run(reps: Repeats, device: &crate::device::DeviceSpec) -> Result<BenchRep
 }
 
 /// One measurement by name (text = text encoding at batch 8, nav1, nav8,
-/// train8), e.g. to run under a profiler; None for an unknown name.
-pub fn run_one(part: &str, reps: usize, train_reps: usize, device: &Device) -> Option<f64> {
+/// train8) in `precision`'s scope, e.g. to run under a profiler; Ok(None)
+/// for an unknown name.
+pub fn run_one(
+    part: &str,
+    reps: usize,
+    train_reps: usize,
+    spec: DeviceSpec,
+    precision: Precision,
+) -> Result<Option<f64>, CosmoError> {
+    let device = &spec.open_for(precision)?;
     let cfg = bench_config();
     let model = cfg.init(&crate::device::cpu()).to_device(device);
-    Some(match part {
-        "text" => text_encode_ms(&model, 8, reps, &device),
-        "nav1" => nav_step_ms(&model, 1, reps, &device),
-        "nav8" => nav_step_ms(&model, 8, reps, &device),
-        "train8" => train_step_ms(&cfg, 8, train_reps, &device),
-        _ => return None,
-    })
+    let _autocast = crate::precision::scope(precision);
+    Ok(Some(match part {
+        "text" => text_encode_ms(&model, 8, reps, device),
+        "nav1" => nav_step_ms(&model, 1, reps, device),
+        "nav8" => nav_step_ms(&model, 8, reps, device),
+        "train8" => train_step_ms(&cfg, 8, train_reps, device),
+        _ => return Ok(None),
+    }))
 }
 
 fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {

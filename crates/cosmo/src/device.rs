@@ -175,6 +175,19 @@ impl DeviceSpec {
             }
         }
     }
+
+    /// [`Self::open`], then checked to compute in `precision`'s half type
+    /// (an error naming the device and what it lacks).
+    pub fn open_for(self, precision: crate::precision::Precision) -> Result<Device, CosmoError> {
+        let device = self.open()?;
+        precision
+            .check(&device)
+            .map_err(|detail| CosmoError::Device {
+                spec: self.to_string(),
+                detail,
+            })?;
+        Ok(device)
+    }
 }
 
 /// Waits for the work queued on every device [`DeviceSpec::open`] opened

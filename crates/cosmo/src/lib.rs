@@ -50,6 +50,7 @@ pub mod model;
 pub mod node;
 pub mod ops;
 pub mod par;
+pub mod precision;
 pub mod probe;
 pub mod scan;
 pub mod simd;

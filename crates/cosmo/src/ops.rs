@@ -1,5 +1,7 @@
 //! Tensor ops the blocks share, each adding its multiply-accumulates to
-//! [`crate::cost`] from the shapes it runs on.
+//! [`crate::cost`] from the shapes it runs on. The two matrix products,
+//! [`linear`] and [`matmul`], compute in the half type of the thread's
+//! [`crate::precision`] scope, if any.
 
 use burn::nn::{LayerNorm, Linear};
 use burn::prelude::*;
@@ -8,21 +10,45 @@ use burn::prelude::*;
 /// that exp() underflows to exactly 0, finite so that 0 * masked stays 0.
 pub const MASKED: f32 = -1.0e9;
 
-/// `linear` that counts rows x d_in x d_out MACs.
+/// `linear` that counts rows x d_in x d_out MACs. Under a half precision
+/// scope the product is x and the weight cast to the half type, the bias
+/// added in f32 after it.
 pub fn linear<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
     let [d_in, d_out] = layer.weight.dims();
     let rows = x.shape().num_elements() / d_in.max(1);
     crate::cost::add((rows * d_in * d_out) as u64);
-    crate::fused::linear(layer, x)
+    let Some(h) = crate::precision::half_for(&x) else {
+        return crate::fused::linear(layer, x);
+    };
+    // One product over all rows, as [rows, d_in] x [d_in, d_out]: its weight
+    // gradient is then one sum over every row, rounded once, not a sum
+    // over batches of per-batch products each rounded to the half type.
+    let mut out = x.dims();
+    out[D - 1] = d_out;
+    let dtype = x.dtype();
+    let x2: Tensor<2> = x.reshape([rows, d_in]);
+    let y2 = x2.cast(h).matmul(layer.weight.val().cast(h)).cast(dtype);
+    let y: Tensor<D> = y2.reshape(out);
+    match &layer.bias {
+        Some(b) => y + b.val().unsqueeze(),
+        None => y,
+    }
 }
 
-/// Batched matmul [.., m, k] x [.., k, n] that counts m*k*n per batch.
+/// Batched matmul [.., m, k] x [.., k, n] that counts m*k*n per batch; in
+/// the half type of a precision scope, the result f32.
 pub fn matmul<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> Tensor<D> {
     let da = a.dims();
     let n = b.dims()[D - 1];
     let batch: usize = da[..D - 2].iter().product();
     crate::cost::add((batch * da[D - 2] * da[D - 1] * n) as u64);
-    a.matmul(b)
+    match crate::precision::half_for(&a) {
+        Some(h) => {
+            let dtype = a.dtype();
+            a.cast(h).matmul(b.cast(h)).cast(dtype)
+        }
+        None => a.matmul(b),
+    }
 }
 
 /// Depthwise causal convolution over time: x `[B,T,E]`, w `[E,K]`, bias `[E]`:

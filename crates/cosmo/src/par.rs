@@ -93,9 +93,10 @@ impl Par {
     /// Side by side for inference only: not for a model on an autodiff
     /// backend (its graph is built in op order), judged by one of its
     /// weights, as an autodiff tensor reports the inner device; with two or
-    /// more threads in the caller's pool; not while counting MACs (the
-    /// counter is thread-local); and not on a thread [`keep_to_this_thread`]
-    /// marked.
+    /// more threads in the caller's pool; not while counting MACs or in a
+    /// half [`crate::precision`] scope (the counter and the scope are
+    /// thread-local; half types on the CPU are for checking, not speed);
+    /// and not on a thread [`keep_to_this_thread`] marked.
     pub fn for_weights<const D: usize>(weight: Tensor<D>) -> Self {
         // Threads side by side pay on the CPU backend only.
         let cpu = crate::device::is_cpu(&weight.device());
@@ -105,6 +106,7 @@ impl Par {
                 && !autodiff
                 && rayon::current_num_threads() >= 2
                 && !crate::cost::is_measuring()
+                && crate::precision::current().half().is_none()
                 && !KEPT.with(Cell::get),
         }
     }

@@ -29,10 +29,12 @@ use cosmo::model::NavModel;
 use cosmo::train::evaluate::EvalResult;
 use cosmo::train::run::{eval_checkpoint, prepare, train};
 use cosmo::train::runconfig::RunConfig;
-use cosmo::{fused, probe, scan};
+use cosmo::{fused, scan};
 
 mod common;
-use common::{checkpoint_weights, checkpointed, losses, max_abs_diff, Tmp};
+use common::{
+    checkpoint_weights, checkpointed, episode_outputs, losses, max_abs_diff, tiny_duet, Tmp,
+};
 
 const TOL: f32 = 1e-4;
 
@@ -289,38 +291,6 @@ fn scan_on_both(bs: usize, t: usize, e: usize, n: usize) {
     {
         close(&format!("d loss / d {name}"), g, w, TOL);
     }
-}
-
-/// A tiny DUET: COSMO's tiny widths with DUET's structure.
-fn tiny_duet() -> NavModelConfig {
-    let duet = NavModelConfig::duet();
-    NavModelConfig {
-        node_pre_ln: duet.node_pre_ln,
-        node_final_ln: duet.node_final_ln,
-        ghost: duet.ghost,
-        global_stages: duet.global_stages,
-        local_stages: duet.local_stages,
-        ..NavModelConfig::tiny()
-    }
-}
-
-/// Every output of the two-step toy episode: the text encoding and each
-/// step's fused, global and local scores, local tokens and object scores.
-fn episode_outputs(model: &NavModel, cfg: &NavModelConfig, dev: &Device) -> Vec<Vec<f32>> {
-    let (text, steps) = probe::toy_episode(cfg, 7, 6, 2, 3);
-    let mut st = model.begin_episode(&text, dev).unwrap();
-    let mut out = vec![host(st.text.clone())];
-    for (pano, map) in &steps {
-        let o = model.step(&mut st, pano, map).unwrap();
-        out.extend([
-            host(o.fused),
-            host(o.global),
-            host(o.local),
-            host(o.local_tokens),
-        ]);
-        out.extend(o.objects.map(host));
-    }
-    out
 }
 
 /// Each parameter's gradient, in visiting order.

@@ -140,6 +140,18 @@ fn the_first_of_run_devices_is_the_run_device_and_survives_a_round_trip() {
 }
 
 #[test]
+fn run_precision_reads_back_and_is_left_out_at_f32() {
+    use cosmo::precision::Precision;
+    let cfg = RunConfig::from_toml_str("[run]\nprecision = \"bf16\"", "r.toml").unwrap();
+    assert_eq!(cfg.run.precision, Precision::Bf16);
+    let again = RunConfig::from_toml_str(&cfg.to_toml(), "config.toml").unwrap();
+    assert_eq!(again, cfg);
+    let plain = RunConfig::from_toml_str("", "r.toml").unwrap();
+    assert_eq!(plain.run.precision, Precision::F32);
+    assert!(!plain.to_toml().contains("precision"));
+}
+
+#[test]
 fn run_counts_outside_their_range_are_refused() {
     for (text, want) in [
         (
@@ -189,6 +201,10 @@ fn run_counts_outside_their_range_are_refused() {
         (
             "[run]\ndevices = [\"cpu\", \"gpu\"]",
             "r.toml: key `run.devices`: unknown device `gpu`: expected cpu, vulkan, vulkan:N, vulkan:cpu, wgpu, wgpu:N, wgpu:cpu, torch, torch:cuda or torch:cuda:N",
+        ),
+        (
+            "[run]\nprecision = \"fp16\"",
+            "r.toml: key `run.precision`: unknown precision `fp16`: expected f32, f16 or bf16",
         ),
     ] {
         assert_eq!(run_err(text), want, "{text}");
@@ -390,7 +406,7 @@ fn unknown_keys_anywhere_are_refused() {
         ),
         (
             "[run]\nnmae = \"x\"",
-            "r.toml: key `run.nmae`: unknown field `nmae`, expected one of `name`, `out_dir`, `seed`, `task`, `device`, `devices`",
+            "r.toml: key `run.nmae`: unknown field `nmae`, expected one of `name`, `out_dir`, `seed`, `task`, `device`, `devices`, `precision`",
         ),
         (
             "[pretrain.optim]\nlrr = 1.0",

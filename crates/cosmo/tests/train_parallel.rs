@@ -12,6 +12,7 @@ use cosmo::burn::module::{Module, ModuleVisitor, Param};
 use cosmo::burn::nn::{Linear, LinearConfig};
 use cosmo::burn::prelude::*;
 use cosmo::device::DeviceSpec;
+use cosmo::train::mixed::StepPrecision;
 use cosmo::train::parallel::{step_on, Shard};
 use cosmo::train::rng::Rng;
 use cosmo::train::run::{prepare, train, RunOptions};
@@ -85,6 +86,7 @@ fn a_split_batch_gives_the_whole_batchs_loss_and_gradients() {
         1,
         std::slice::from_ref(&cpu),
         false,
+        StepPrecision::F32,
         &row_mean_loss,
     )
     .unwrap();
@@ -93,7 +95,16 @@ fn a_split_batch_gives_the_whole_batchs_loss_and_gradients() {
     // 5 rows over 2 devices (2 + 3) and over 3 (1 + 2 + 2): the shares'
     // means weighted by their rows are the whole batch's mean.
     for devices in [vec![cpu.clone(); 2], vec![cpu.clone(); 3]] {
-        let split = step_on(&model, 0, 1, &devices, false, &row_mean_loss).unwrap();
+        let split = step_on(
+            &model,
+            0,
+            1,
+            &devices,
+            false,
+            StepPrecision::F32,
+            &row_mean_loss,
+        )
+        .unwrap();
         assert_eq!(split.info.samples, ROWS);
         assert!(
             (split.loss - whole.loss).abs() <= 1e-5 * whole.loss.abs().max(1.0),

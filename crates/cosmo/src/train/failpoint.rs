@@ -6,7 +6,9 @@
 //! Points: `checkpoint:<base>:model|optim|manifest`, after that file of
 //! checkpoint `<base>` (e.g. `last`) is renamed into place: the process says
 //! so on stderr and stalls, for the test to SIGKILL it there; `loss-nan`,
-//! a training step whose loss is multiplied by NaN.
+//! a training step whose loss is multiplied by NaN; `f16-overflow`, an f16
+//! step whose scaled loss is multiplied by 1e30 as well, so that its f16
+//! gradients overflow.
 
 use std::collections::HashMap;
 use std::sync::{Mutex, OnceLock};

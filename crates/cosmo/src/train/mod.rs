@@ -10,6 +10,7 @@ pub mod evaluate;
 pub mod experiment;
 pub mod failpoint;
 pub mod log;
+pub mod mixed;
 pub mod mrc;
 pub mod parallel;
 pub mod pretrain;

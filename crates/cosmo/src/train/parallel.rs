@@ -20,6 +20,7 @@ use burn::optim::GradientsParams;
 use burn::prelude::*;
 use serde_json::{Map, Value};
 
+use super::mixed::StepPrecision;
 use super::rng::{burn_rng_lock, purpose, Rng};
 use super::trainer::StepInfo;
 use crate::error::CosmoError;
@@ -64,13 +65,16 @@ fn shard_seed(seed: u64, index: usize) -> u64 {
 }
 
 /// One share's loss and gradients, on `replica`, a copy of the weights on
-/// the share's device (the model itself for share 0).
+/// the share's device (the model itself for share 0): the forward pass in
+/// `at`'s precision scope, the gradients those of the loss times
+/// `at.loss_scale` (the loss returned is unscaled).
 fn run_shard<M, S>(
     replica: &M,
     step: u64,
     seed: u64,
     shard: &Shard<'_>,
     dropout: bool,
+    at: StepPrecision,
     step_fn: &S,
 ) -> Result<(f64, GradientsParams, StepInfo), CosmoError>
 where
@@ -89,24 +93,35 @@ where
         dropout.then_some(lock)
     };
     let mut rng = Rng::stream(seed, purpose::SAMPLE, step);
+    let scope = crate::precision::scope(at.precision);
     let (mut loss, info) = step_fn(replica, step, shard, &mut rng)?;
-    drop(held);
+    drop((held, scope));
     if shard.index == 0 && super::failpoint::fires("loss-nan") {
         loss = loss.mul_scalar(f32::NAN);
     }
     let value = loss.clone().into_scalar::<f32>() as f64;
+    let mut scale = at.loss_scale;
+    if scale != 1.0 && shard.index == 0 && super::failpoint::fires("f16-overflow") {
+        scale *= 1e30;
+    }
+    if scale != 1.0 {
+        loss = loss.mul_scalar(scale);
+    }
     let grads = GradientsParams::from_grads(loss.backward(), replica);
     Ok((value, grads, info))
 }
 
 /// Runs step `step` over `devices` (at least one; the first holds `model`);
-/// see the module docs. `dropout`: whether the model draws dropout masks.
+/// see the module docs. `dropout`: whether the model draws dropout masks;
+/// `at`: the precision of the forward passes and the loss scale of the
+/// gradients.
 pub fn step_on<M, S>(
     model: &M,
     step: u64,
     seed: u64,
     devices: &[Device],
     dropout: bool,
+    at: StepPrecision,
     step_fn: &S,
 ) -> Result<StepOutput, CosmoError>
 where
@@ -120,7 +135,7 @@ where
         device: &devices[index],
     };
     if count == 1 {
-        let (loss, grads, info) = run_shard(model, step, seed, &shard(0), dropout, step_fn)?;
+        let (loss, grads, info) = run_shard(model, step, seed, &shard(0), dropout, at, step_fn)?;
         return Ok(StepOutput { loss, grads, info });
     }
     let main = &devices[0];
@@ -131,12 +146,12 @@ where
                     let replica = model.clone().fork(&devices[k]);
                     let sh = shard(k);
                     scope.spawn(move || {
-                        run_shard(&replica, step, seed, &sh, dropout, step_fn)
+                        run_shard(&replica, step, seed, &sh, dropout, at, step_fn)
                             .map(|(l, g, i)| (l, g.to_device(main, &replica), i))
                     })
                 })
                 .collect();
-            let first = run_shard(model, step, seed, &shard(0), dropout, step_fn);
+            let first = run_shard(model, step, seed, &shard(0), dropout, at, step_fn);
             std::iter::once(first)
                 .chain(others.into_iter().map(|h| {
                     h.join()

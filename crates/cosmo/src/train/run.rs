@@ -254,8 +254,8 @@ pub(crate) fn dotted_entries(t: &toml::Table) -> Vec<(String, toml::Value)> {
 }
 
 /// Refuses to resume with a config other than the one in the run's
-/// `config.toml` (its folder, its devices and the data-derived vocab size
-/// aside).
+/// `config.toml` (its folder, its devices and precision, and the
+/// data-derived vocab size aside: a run may resume on another machine).
 fn same_config(cfg: &RunConfig) -> Result<(), CosmoError> {
     let path = cfg.run.out_dir.join("config.toml");
     if !path.exists() {
@@ -265,6 +265,7 @@ fn same_config(cfg: &RunConfig) -> Result<(), CosmoError> {
     old.run.out_dir = cfg.run.out_dir.clone();
     old.run.device = cfg.run.device;
     old.run.devices = cfg.run.devices.clone();
+    old.run.precision = cfg.run.precision;
     old.model.vocab = cfg.model.vocab;
     if old == *cfg {
         return Ok(());
@@ -511,6 +512,7 @@ pub fn pretrain(
         stop_after: None,
         nan_policy: opts.nan_policy,
         devices: &devices,
+        precision: cfg.run.precision,
     };
     let vocab = cfg.model.vocab;
     let max_actions = cfg.finetune.max_actions;
@@ -605,6 +607,7 @@ pub fn finetune(
         stop_after: opts.stop_after,
         nan_policy: opts.nan_policy,
         devices: &devices,
+        precision: cfg.run.precision,
     };
     let mut last_evals: Vec<EvalResult> = Vec::new();
     let (model, _, summary) = run_phase(
@@ -713,6 +716,7 @@ pub fn finetune(
                             phase: "finetune".into(),
                             step,
                             extra: extra.clone(),
+                            loss_scale: None,
                         };
                         save_state(&best_base, m, &cfg.model, None, &st)?;
                     }
@@ -828,8 +832,9 @@ pub fn eval_checkpoint(
     checkpoint: &Path,
     split: &str,
 ) -> Result<EvalResult, CosmoError> {
-    let device = cfg.run.device.open()?;
+    let device = cfg.run.open_device()?;
     let model = super::checkpoint::load_nav(checkpoint, Some(&cfg.model), &device)?;
+    let _autocast = crate::precision::scope(cfg.run.precision);
     evaluate(
         &model,
         data,

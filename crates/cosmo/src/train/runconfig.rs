@@ -13,6 +13,7 @@ use crate::config::{float_in, int_in, parse_table, Bound, NavModelConfig};
 use crate::device::DeviceSpec;
 use crate::error::CosmoError;
 use crate::model::PARTS;
+use crate::precision::Precision;
 
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
@@ -42,10 +43,20 @@ pub struct RunSection {
     /// `--devices` sets it. Empty: `run.device` alone.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub devices: Vec<DeviceSpec>,
+    /// What the matrix products compute in: `f32` (the default), or `f16`
+    /// or `bf16` with f32 weights and the rest in f32 (see
+    /// [`crate::precision`]); `--precision` overrides it. A device without
+    /// the type's arithmetic is an error when the run opens it.
+    #[serde(skip_serializing_if = "is_f32")]
+    pub precision: Precision,
 }
 
 fn is_cpu(d: &DeviceSpec) -> bool {
     *d == DeviceSpec::Cpu
+}
+
+fn is_f32(p: &Precision) -> bool {
+    *p == Precision::F32
 }
 
 /// Most devices one run trains on.
@@ -53,14 +64,21 @@ pub const MAX_DEVICES: usize = 64;
 
 impl RunSection {
     /// The devices a step computes on, opened: `run.devices`, or
-    /// `run.device` alone. The first holds the model and evaluates.
+    /// `run.device` alone, each checked to compute in `run.precision`. The
+    /// first holds the model and evaluates.
     pub fn open_devices(&self) -> Result<Vec<burn::prelude::Device>, CosmoError> {
         let specs = if self.devices.is_empty() {
             std::slice::from_ref(&self.device)
         } else {
             &self.devices[..]
         };
-        specs.iter().map(|d| d.open()).collect()
+        specs.iter().map(|d| d.open_for(self.precision)).collect()
+    }
+
+    /// `run.device` alone, opened and checked as [`Self::open_devices`]
+    /// does (evaluation's).
+    pub fn open_device(&self) -> Result<burn::prelude::Device, CosmoError> {
+        self.device.open_for(self.precision)
     }
 }
 
@@ -73,6 +91,7 @@ impl Default for RunSection {
             task: Task::R2r,
             device: DeviceSpec::Cpu,
             devices: Vec::new(),
+            precision: Precision::F32,
         }
     }
 }

@@ -63,9 +63,17 @@ fn scale<const D: usize>(g: &mut GradientsParams, id: ParamId, f: f64) {
     }
 }
 
-/// Scales all gradients so that their global L2 norm is at most `max_norm`
-/// (no-op for `max_norm <= 0`); returns the norm before clipping.
-pub fn clip_global_norm<M: Module>(model: &M, grads: &mut GradientsParams, max_norm: f64) -> f64 {
+/// Divides all gradients by `loss_scale` (the factor the loss was
+/// multiplied by before backward; 1 without one) and scales them so that
+/// their global L2 norm is at most `max_norm` (no clipping for
+/// `max_norm <= 0`), one pass for both; returns the unscaled norm before
+/// clipping (not finite where a gradient is not).
+pub fn clip_global_norm<M: Module>(
+    model: &M,
+    grads: &mut GradientsParams,
+    max_norm: f64,
+    loss_scale: f64,
+) -> f64 {
     let ids = param_ids(model);
     let squares: Vec<Tensor<1>> = ids
         .iter()
@@ -88,9 +96,14 @@ pub fn clip_global_norm<M: Module>(model: &M, grads: &mut GradientsParams, max_n
             .map(f64::from)
             .sum()
     };
-    let norm = total.sqrt();
-    if max_norm > 0.0 && norm > max_norm {
-        let f = max_norm / (norm + 1e-6);
+    let norm = total.sqrt() / loss_scale;
+    let clip = if max_norm > 0.0 && norm > max_norm {
+        max_norm / (norm + 1e-6)
+    } else {
+        1.0
+    };
+    let f = clip / loss_scale;
+    if f != 1.0 && norm.is_finite() {
         for (id, rank) in &ids {
             match rank {
                 1 => scale::<1>(grads, *id, f),

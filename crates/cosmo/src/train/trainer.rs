@@ -2,7 +2,9 @@
 //! loss from the phase's closure, backward, global-norm clipping, AdamW
 //! with warmup + linear decay; JSONL records and a progress bar; periodic
 //! evaluation; checkpoints that resume exactly (the data order and every
-//! random draw are functions of the step, see [`super::rng`]).
+//! random draw are functions of the step, see [`super::rng`]); the
+//! precision scope of the forward passes and f16's loss scale
+//! ([`super::mixed`]).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -15,9 +17,11 @@ use serde_json::{json, Map, Value};
 
 use crate::config::NavModelConfig;
 use crate::error::CosmoError;
+use crate::precision::{self, Precision};
 
 use super::checkpoint;
 use super::log::{JsonlLog, Progress};
+use super::mixed::{LossScale, StepPrecision, MAX_OVERFLOWS_IN_A_ROW};
 use super::parallel::{step_on, Shard, StepOutput};
 use super::rng::Rng;
 use super::runconfig::OptimSection;
@@ -44,6 +48,8 @@ pub struct PhaseSpec<'a> {
     /// Where steps compute: the model's device, then any more for
     /// data-parallel steps (at least one).
     pub devices: &'a [Device],
+    /// The precision scope of the steps' forward passes and of evaluation.
+    pub precision: Precision,
 }
 
 /// What a step whose loss or gradient norm is NaN or infinite does. Either
@@ -77,6 +83,10 @@ pub struct TrainerState {
     pub step: u64,
     /// The phase's own state (e.g. the best validation score so far).
     pub extra: Value,
+    /// f16's loss scale (absent at other precisions, and in checkpoints
+    /// written before mixed precision).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub loss_scale: Option<LossScale>,
 }
 
 pub struct PhaseSummary {
@@ -112,11 +122,13 @@ where
     S: Fn(&M, u64, &Shard<'_>, &mut Rng) -> Result<(Tensor<1>, StepInfo), CosmoError> + Sync,
     E: FnMut(&M, u64, &mut Value, &Progress) -> Result<Map<String, Value>, CosmoError>,
 {
+    let _autocast = precision::scope(spec.precision);
     let mut optim = adamw(spec.optim);
     let mut state = TrainerState {
         phase: spec.phase.into(),
         step: 0,
         extra: Value::Null,
+        loss_scale: None,
     };
     let mut resumed_from = None;
     if let (true, Some(base)) = (resume, &spec.checkpoint) {
@@ -127,6 +139,13 @@ where
             state = st;
         }
     }
+    // A run resumed at another precision starts or drops the loss scale.
+    state.loss_scale = match spec.precision {
+        Precision::F16 => state
+            .loss_scale
+            .or(LossScale::for_precision(Precision::F16)),
+        _ => None,
+    };
     let dropout = spec.model_config.dropout > 0.0;
     let start = state.step;
     let label = format!("{} {}", spec.run, spec.phase);
@@ -139,22 +158,50 @@ where
     let mut losses = Vec::new();
     let mut window = (0.0f64, 0u64);
     let mut skips_in_a_row = 0u64;
+    let mut overflows_in_a_row = 0u64;
     for step in start..spec.steps {
+        let at = StepPrecision {
+            precision: spec.precision,
+            loss_scale: state.loss_scale.map_or(1.0, |s| s.scale),
+        };
         let StepOutput {
             loss: loss_v,
             mut grads,
             info,
-        } = step_on(&model, step, spec.seed, spec.devices, dropout, &step_fn)?;
-        let grad_norm = clip_global_norm(&model, &mut grads, spec.optim.grad_clip);
+        } = step_on(&model, step, spec.seed, spec.devices, dropout, at, &step_fn)?;
+        let grad_norm = clip_global_norm(&model, &mut grads, spec.optim.grad_clip, at.loss_scale);
         let lr = lr_at(spec.optim, step, spec.steps);
         state.step = step + 1;
-        if let Some(what) = non_finite(loss_v, grad_norm) {
+        let overflow = loss_v.is_finite() && !grad_norm.is_finite();
+        if let (true, Some(scale)) = (overflow, state.loss_scale.as_mut()) {
+            // The scaled gradients left f16's range: skip the update, halve
+            // the scale (a scaler's everyday work, so no message).
+            let rec = json!({"phase": spec.phase, "step": step + 1, "lr": lr, "overflow": true, "loss_scale": scale.scale});
+            log.write(&rec)?;
+            scale.update(false);
+            overflows_in_a_row += 1;
+            if overflows_in_a_row >= MAX_OVERFLOWS_IN_A_ROW {
+                let what = format!(
+                    "the f16 gradients overflowed {overflows_in_a_row} steps in a row (loss scale \
+                     down to {})",
+                    scale.scale
+                );
+                let why = "the run stopped (run.precision = \"bf16\" or \"f32\" has f32's range)";
+                return Err(diverged(spec, step + 1, &what, why, log));
+            }
+        } else if let Some(what) = non_finite(loss_v, grad_norm) {
             skips_in_a_row += 1;
             let stop = spec.nan_policy == NanPolicy::Stop || skips_in_a_row >= MAX_SKIPS_IN_A_ROW;
             let verdict = if stop { "stopped" } else { "skipped" };
             log.write(&json!({"phase": spec.phase, "step": step + 1, "lr": lr, verdict: what}))?;
             if stop {
-                return Err(diverged(spec, step + 1, &what, skips_in_a_row, log));
+                let why = if spec.nan_policy == NanPolicy::Skip {
+                    format!("{skips_in_a_row} steps in a row were not finite (--nan-policy skip gives up after {MAX_SKIPS_IN_A_ROW})")
+                } else {
+                    "the run stopped (--nan-policy skip would drop such a step's update and go on)"
+                        .to_string()
+                };
+                return Err(diverged(spec, step + 1, &what, &why, log));
             }
             progress.println(&format!(
                 "{label}: step {}: {what}; update skipped",
@@ -162,11 +209,16 @@ where
             ));
         } else {
             skips_in_a_row = 0;
+            overflows_in_a_row = 0;
             model = optim.step(lr, model, grads);
             samples += info.samples;
             losses.push((step + 1, loss_v));
             window = (window.0 + loss_v, window.1 + 1);
             let mut rec = json!({"phase": spec.phase, "step": step + 1, "loss": loss_v, "lr": lr, "grad_norm": grad_norm});
+            if let Some(scale) = state.loss_scale.as_mut() {
+                rec["loss_scale"] = json!(scale.scale);
+                scale.update(true);
+            }
             rec.as_object_mut().unwrap().extend(info.fields);
             if spec.log_every > 0 && (step + 1) % spec.log_every == 0 {
                 log.write(&rec)?;
@@ -223,14 +275,9 @@ fn non_finite(loss: f64, grad_norm: f64) -> Option<String> {
     }
 }
 
-/// The error ending a run at a non-finite step: names the checkpoint kept.
-fn diverged(
-    spec: &PhaseSpec<'_>,
-    step: u64,
-    what: &str,
-    in_a_row: u64,
-    log: &JsonlLog,
-) -> CosmoError {
+/// The error ending a run at a non-finite step (`what` happened, `why`
+/// it ends the run): names the checkpoint kept.
+fn diverged(spec: &PhaseSpec<'_>, step: u64, what: &str, why: &str, log: &JsonlLog) -> CosmoError {
     let kept = spec
         .checkpoint
         .as_deref()
@@ -240,11 +287,6 @@ fn diverged(
             let st: TrainerState = serde_json::from_value(m.state).ok()?;
             Some((checkpoint::manifest_path(b), st.step))
         });
-    let why = if spec.nan_policy == NanPolicy::Skip {
-        format!("{in_a_row} steps in a row were not finite (--nan-policy skip gives up after {MAX_SKIPS_IN_A_ROW})")
-    } else {
-        "the run stopped (--nan-policy skip would drop such a step's update and go on)".to_string()
-    };
     let (file, kept) = match kept {
         Some((path, at)) => (
             path.display().to_string(),

@@ -229,3 +229,43 @@ pub fn checkpointed(resume: bool, stop_after: Option<u64>) -> cosmo::train::run:
         ..cosmo::train::run::RunOptions::scratch()
     }
 }
+
+/// A tiny DUET: COSMO's tiny widths with DUET's structure.
+pub fn tiny_duet() -> cosmo::config::NavModelConfig {
+    use cosmo::config::NavModelConfig;
+    let duet = NavModelConfig::duet();
+    NavModelConfig {
+        node_pre_ln: duet.node_pre_ln,
+        node_final_ln: duet.node_final_ln,
+        ghost: duet.ghost,
+        global_stages: duet.global_stages,
+        local_stages: duet.local_stages,
+        ..NavModelConfig::tiny()
+    }
+}
+
+/// Every output of the two-step toy episode: the text encoding and each
+/// step's fused, global and local scores, local tokens and object scores.
+pub fn episode_outputs(
+    model: &cosmo::model::NavModel,
+    cfg: &cosmo::config::NavModelConfig,
+    dev: &cosmo::burn::prelude::Device,
+) -> Vec<Vec<f32>> {
+    fn host<const D: usize>(t: cosmo::burn::prelude::Tensor<D>) -> Vec<f32> {
+        t.into_data().iter::<f32>().collect()
+    }
+    let (text, steps) = cosmo::probe::toy_episode(cfg, 7, 6, 2, 3);
+    let mut st = model.begin_episode(&text, dev).unwrap();
+    let mut out = vec![host(st.text.clone())];
+    for (pano, map) in &steps {
+        let o = model.step(&mut st, pano, map).unwrap();
+        out.extend([
+            host(o.fused),
+            host(o.global),
+            host(o.local),
+            host(o.local_tokens),
+        ]);
+        out.extend(o.objects.map(host));
+    }
+    out
+}
