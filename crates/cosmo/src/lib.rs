@@ -40,6 +40,8 @@ pub mod blocks;
 pub mod branch;
 pub mod config;
 pub mod cost;
+#[cfg(feature = "gpu")]
+mod cube_tensor;
 pub mod device;
 pub mod embed;
 pub mod error;

@@ -33,7 +33,7 @@ use cosmo::{fused, scan};
 
 mod common;
 use common::{
-    checkpoint_weights, checkpointed, episode_outputs, losses, max_abs_diff, tiny_duet, Tmp,
+    checkpoint_weights, checkpointed, episode_outputs, host, losses, max_abs_diff, tiny_duet, Tmp,
 };
 
 const TOL: f32 = 1e-4;
@@ -62,10 +62,6 @@ fn gpu() -> Device {
     gpu_spec()
         .open()
         .unwrap_or_else(|e| panic!("{e} (set COSMO_TEST_DEVICE)"))
-}
-
-fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().iter::<f32>().collect()
 }
 
 fn close(what: &str, got: &[f32], want: &[f32], tol: f32) {

@@ -18,7 +18,7 @@ use cosmo::precision::{self, Precision};
 use cosmo::train::mixed::LossScale;
 
 mod common;
-use common::{episode_outputs, test_device, tiny_duet};
+use common::{episode_outputs, host, test_device, tiny_duet};
 
 /// Model init draws from burn's process-wide generator: one test at a time.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -56,20 +56,6 @@ fn unit_roundoff(p: Precision) -> f64 {
         Precision::Bf16 => 2f64.powi(-8),
         Precision::F32 => 2f64.powi(-24),
     }
-}
-
-fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().iter::<f32>().collect()
-}
-
-/// Deterministic values in about [-2, 2] with no pattern a product hides.
-fn values(n: usize, seed: u64) -> Vec<f32> {
-    (0..n)
-        .map(|i| {
-            let x = (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ seed;
-            ((x >> 40) as f32 / (1u64 << 24) as f32) * 4.0 - 2.0
-        })
-        .collect()
 }
 
 /// Checks `got` (rows x cols, row-major) against the oracle `a @ b`
@@ -118,7 +104,7 @@ fn a_linear_in_a_half_scope_is_the_product_of_rounded_operands() {
     let dev = test_device();
     let (rows, k, cols) = (2 * 7, 40, 24);
     let layer = LinearConfig::new(k, cols).init(&dev);
-    let xs = values(rows * k, 3);
+    let xs = bench::filler(rows * k, 3);
     let x = Tensor::<3>::from_data(TensorData::new(xs.clone(), [2, 7, k]), &dev);
     let w = host(layer.weight.val());
     let bias = host(layer.bias.as_ref().unwrap().val());
@@ -145,7 +131,10 @@ fn a_linear_in_a_half_scope_is_the_product_of_rounded_operands() {
 fn a_batched_matmul_in_a_half_scope_is_the_product_of_rounded_operands() {
     let dev = test_device();
     let (batch, m, k, n) = (3, 5, 33, 6);
-    let (av, bv) = (values(batch * m * k, 5), values(batch * k * n, 9));
+    let (av, bv) = (
+        bench::filler(batch * m * k, 5),
+        bench::filler(batch * k * n, 9),
+    );
     let a = Tensor::<3>::from_data(TensorData::new(av.clone(), [batch, m, k]), &dev);
     let b = Tensor::<3>::from_data(TensorData::new(bv.clone(), [batch, k, n]), &dev);
     for p in halves_on(&dev) {
@@ -175,7 +164,7 @@ fn a_linears_gradients_in_a_half_scope_are_products_of_rounded_operands() {
     let rows = batch * seq;
     let layer = LinearConfig::new(k, n).init(&dev);
     let w = host(layer.weight.val());
-    let (xs, rs) = (values(rows * k, 3), values(rows * n, 11));
+    let (xs, rs) = (bench::filler(rows * k, 3), bench::filler(rows * n, 11));
     // x^T and w^T, row-major, for the oracle.
     let xt: Vec<f32> = (0..k * rows)
         .map(|i| xs[(i % rows) * k + i / rows])

@@ -15,12 +15,12 @@ use burn::backend::ops::{FloatTensorOps, ModuleOps};
 use burn::backend::TensorMetadata;
 use burn::tensor::Shape;
 use burn_cubecl::kernel::into_contiguous;
-use burn_cubecl::ops::numeric::empty_device_contiguous_dtype;
 use burn_cubecl::tensor::CubeTensor;
 use burn_cubecl::CubeBackend;
 use cubecl::prelude::*;
 
 use super::backend::{FusedBackend, FusedGradKernels};
+use crate::cube_tensor::{elem_type, empty};
 
 /// The sum (or, with `max`, the maximum) of every unit's `v` over the cube,
 /// a tree in `buf` (one slot per unit); every unit gets it. All units of
@@ -315,11 +315,7 @@ fn act_kernel<F: Float>(
 type Ct = CubeTensor;
 
 fn empty_like(t: &Ct) -> Ct {
-    empty_device_contiguous_dtype(t.client.clone(), t.device.clone(), t.shape(), t.dtype)
-}
-
-fn dtype(t: &Ct) -> ElemType {
-    burn::backend::cubecl::dtype_to_storage_type(t.dtype)
+    empty(t, t.shape())
 }
 
 /// Units per row (a cube each): a warp's width, each unit reading every
@@ -356,10 +352,7 @@ fn act(x: Ct, gy: Option<Ct>, act: u32, beta: f64) -> Ct {
     }
     let backward = gy.is_some();
     // Forward, a one-element placeholder for the unread gy.
-    let gy = gy.map_or_else(
-        || empty_device_contiguous_dtype(x.client.clone(), x.device.clone(), [1].into(), x.dtype),
-        into_contiguous,
-    );
+    let gy = gy.map_or_else(|| empty(&x, [1]), into_contiguous);
     let dim = CubeDim::new(&x.client, n);
     let count = cubecl::calculate_cube_count_elemwise(&x.client, n, dim);
     act_kernel::launch(
@@ -372,7 +365,7 @@ fn act(x: Ct, gy: Option<Ct>, act: u32, beta: f64) -> Ct {
         beta as f32,
         act,
         backward,
-        dtype(&x),
+        elem_type(&x),
     );
     out
 }
@@ -396,7 +389,7 @@ impl FusedBackend for CubeBackend {
             y.clone().into_tensor_arg(),
             epsilon as f32,
             ROW_UNITS,
-            dtype(&x),
+            elem_type(&x),
         );
         y
     }
@@ -430,7 +423,7 @@ impl FusedBackend for CubeBackend {
             y.clone().into_tensor_arg(),
             scale as f32,
             ROW_UNITS,
-            dtype(&x),
+            elem_type(&x),
         );
         y
     }
@@ -457,7 +450,7 @@ impl FusedGradKernels for CubeBackend {
                 gxhat.clone().into_tensor_arg(),
                 epsilon as f32,
                 ROW_UNITS,
-                dtype(&x),
+                elem_type(&x),
             );
         }
         // dgamma, dbeta: the sums over rows of gy xhat and gy.
@@ -497,7 +490,7 @@ impl FusedGradKernels for CubeBackend {
             dz.clone().into_tensor_arg(),
             scale as f32,
             ROW_UNITS,
-            dtype(&y),
+            elem_type(&y),
         );
         dz
     }

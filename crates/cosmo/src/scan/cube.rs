@@ -14,12 +14,12 @@ use burn::backend::ops::FloatTensorOps;
 use burn::backend::TensorMetadata;
 use burn::tensor::Shape;
 use burn_cubecl::kernel::into_contiguous;
-use burn_cubecl::ops::numeric::empty_device_contiguous_dtype;
 use burn_cubecl::tensor::CubeTensor;
 use burn_cubecl::CubeBackend;
 use cubecl::prelude::*;
 
 use super::backend::{ScanBackend, ScanGradKernels};
+use crate::cube_tensor::{elem_type, empty};
 
 /// Offset of element (i, j, k) of a rank-3 input (any strides). Outputs
 /// and scratch are allocated contiguous here and indexed directly.
@@ -177,15 +177,6 @@ fn backward_kernel<F: Float>(
 
 type Ct = CubeTensor;
 
-fn empty(like: &Ct, shape: Vec<usize>) -> Ct {
-    empty_device_contiguous_dtype(
-        like.client.clone(),
-        like.device.clone(),
-        Shape::from(shape),
-        like.dtype,
-    )
-}
-
 fn dims3(t: &Ct) -> [usize; 3] {
     let s = t.shape();
     assert_eq!(s.num_dims(), 3, "expected a rank-3 tensor");
@@ -223,7 +214,7 @@ fn forward(u: &Ct, delta: &Ct, a: &Ct, b: &Ct, cd: Option<(&Ct, &Ct)>, keep: boo
     let (no_c, no_d) = (unused(), unused());
     let (c, d) = cd.unwrap_or((&no_c, &no_d));
     let (count, dim) = launch_dims(u);
-    let dtype = burn::backend::cubecl::dtype_to_storage_type(u.dtype);
+    let dtype = elem_type(u);
     forward_kernel::launch(
         &u.client,
         count,
@@ -280,7 +271,7 @@ fn backward(
     let ghs = empty(u, vec![batch, steps, channels, state]);
     let scratch = empty(u, vec![batch, channels, state]);
     let (count, dim) = launch_dims(u);
-    let dtype = burn::backend::cubecl::dtype_to_storage_type(u.dtype);
+    let dtype = elem_type(u);
     backward_kernel::launch(
         &u.client,
         count,

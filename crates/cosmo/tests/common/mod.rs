@@ -230,6 +230,11 @@ pub fn checkpointed(resume: bool, stop_after: Option<u64>) -> cosmo::train::run:
     }
 }
 
+/// A tensor's values, read to the host as f32.
+pub fn host<const D: usize>(t: cosmo::burn::prelude::Tensor<D>) -> Vec<f32> {
+    t.into_data().iter::<f32>().collect()
+}
+
 /// A tiny DUET: COSMO's tiny widths with DUET's structure.
 pub fn tiny_duet() -> cosmo::config::NavModelConfig {
     use cosmo::config::NavModelConfig;
@@ -251,9 +256,6 @@ pub fn episode_outputs(
     cfg: &cosmo::config::NavModelConfig,
     dev: &cosmo::burn::prelude::Device,
 ) -> Vec<Vec<f32>> {
-    fn host<const D: usize>(t: cosmo::burn::prelude::Tensor<D>) -> Vec<f32> {
-        t.into_data().iter::<f32>().collect()
-    }
     let (text, steps) = cosmo::probe::toy_episode(cfg, 7, 6, 2, 3);
     let mut st = model.begin_episode(&text, dev).unwrap();
     let mut out = vec![host(st.text.clone())];
