@@ -499,3 +499,72 @@ fn an_f16_overflow_skips_its_step_halves_the_loss_scale_and_a_resume_keeps_it() 
     assert_eq!(replay_loss_scale(&run.join("log.jsonl")), (overflowed, end));
     assert_eq!(state(&run)["loss_scale"], state(&whole)["loss_scale"]);
 }
+
+#[test]
+fn f16_gradients_that_overflow_24_steps_in_a_row_stop_the_run_at_the_last_checkpoint() {
+    use cosmo::train::mixed::MAX_OVERFLOWS_IN_A_ROW as MAX;
+    let t = Tmp::new("f16-stuck");
+    let dir = t.0.join("stuck");
+    let run = dir.join("run");
+    let text = common::preset(&run, 0, MAX + 6, 3)
+        .replace("checkpoint_every = 1", "checkpoint_every = 2")
+        .replace("[run]\n", "[run]\nprecision = \"f16\"\n");
+    assert!(
+        text.contains("checkpoint_every = 2") && text.contains("precision = \"f16\""),
+        "the shared preset changed:\n{text}"
+    );
+    let cfg = dir.join("tiny.toml");
+    common::write(&cfg, &text);
+    // Every step from the 3rd overflows, whatever the scale.
+    let d = train(&cfg, &[], Some("f16-overflow@3.."));
+    assert_eq!(
+        d.code, 1,
+        "a scaler that cannot recover stops:\n{}",
+        d.stderr
+    );
+    let log = records(&run.join("log.jsonl"));
+    let finetune: Vec<&Value> = log
+        .iter()
+        .filter(|r| r["phase"] == "finetune" && r.get("eval").is_none())
+        .collect();
+    let last = finetune.last().expect("no fine-tuning record");
+    let stop = last["step"].as_u64().expect("a step number");
+    // The last MAX records are overflows, each at half the scale before it;
+    // the one before them (if any) is an update, so these were in a row.
+    let (steps, stuck) = finetune.split_at(finetune.len() - MAX as usize);
+    assert!(stuck.iter().all(|r| r["overflow"] == true), "{stuck:?}");
+    let scales: Vec<f64> = stuck
+        .iter()
+        .map(|r| r["loss_scale"].as_f64().unwrap())
+        .collect();
+    for w in scales.windows(2) {
+        assert_eq!(
+            w[1],
+            w[0] / 2.0,
+            "the scale is halved after each: {scales:?}"
+        );
+    }
+    assert!(steps.last().is_none_or(|r| r["loss"].is_f64()), "{steps:?}");
+    assert!(
+        (MAX..=MAX + 2).contains(&stop),
+        "step 3 on overflows, step 2 may by itself: stopped at {stop}"
+    );
+    let manifest_file = run.join("last.json").display().to_string();
+    let said = format!("finetune step {stop}");
+    for needle in [
+        said.as_str(),
+        &format!("overflowed {MAX} steps in a row"),
+        "run.precision = \"bf16\"",
+        manifest_file.as_str(),
+    ] {
+        assert!(d.stderr.contains(needle), "`{needle}` not in\n{}", d.stderr);
+    }
+    // The kept checkpoint is the last one written before the stop, with
+    // the scale the overflows brought it down to.
+    let kept = manifest(&run, "last")["state"].clone();
+    assert_eq!(kept["step"].as_u64(), Some((stop - 1) / 2 * 2), "{kept}");
+    assert!(
+        kept["loss_scale"]["scale"].as_f64().unwrap() < 1.0,
+        "{kept}"
+    );
+}

@@ -1,7 +1,8 @@
 //! Fault injection for the kill and divergence tests: `COSMO_FAILPOINTS`
-//! names points in the training loop, comma-separated, each `NAME` or
+//! names points in the training loop, comma-separated, each `NAME`,
 //! `NAME@K` (fire on the K-th time the point is reached in this process;
-//! default the first). Unset, every check is one relaxed atomic load.
+//! default the first) or `NAME@K..` (fire on the K-th time and every time
+//! after). Unset, every check is one relaxed atomic load.
 //!
 //! Points: `checkpoint:<base>:model|optim|manifest`, after that file of
 //! checkpoint `<base>` (e.g. `last`) is renamed into place: the process says
@@ -13,9 +14,16 @@
 use std::collections::HashMap;
 use std::sync::{Mutex, OnceLock};
 
+/// When an armed point fires: from its `first` arrival, once or onward.
+#[derive(Clone, Copy)]
+struct FireAt {
+    first: u64,
+    onward: bool,
+}
+
 /// The armed points and how often each has been reached.
 struct Armed {
-    fire_at: HashMap<String, u64>,
+    fire_at: HashMap<String, FireAt>,
     reached: Mutex<HashMap<String, u64>>,
 }
 
@@ -28,9 +36,14 @@ fn armed() -> Option<&'static Armed> {
                 .split(',')
                 .map(str::trim)
                 .filter(|s| !s.is_empty())
-                .map(|s| match s.rsplit_once('@') {
-                    Some((name, k)) => (name.to_string(), k.parse().unwrap_or(1)),
-                    None => (s.to_string(), 1),
+                .map(|s| {
+                    let (name, k) = s.rsplit_once('@').unwrap_or((s, "1"));
+                    let (k, onward) = match k.strip_suffix("..") {
+                        Some(k) => (k, true),
+                        None => (k, false),
+                    };
+                    let first = k.parse().unwrap_or(1);
+                    (name.to_string(), FireAt { first, onward })
                 })
                 .collect();
             Some(Armed {
@@ -44,13 +57,13 @@ fn armed() -> Option<&'static Armed> {
 /// Counts one arrival at point `name`; true when it is armed to fire now.
 pub fn fires(name: &str) -> bool {
     let Some(a) = armed() else { return false };
-    let Some(&k) = a.fire_at.get(name) else {
+    let Some(&at) = a.fire_at.get(name) else {
         return false;
     };
     let mut reached = a.reached.lock().unwrap_or_else(|p| p.into_inner());
     let n = reached.entry(name.to_string()).or_insert(0);
     *n += 1;
-    *n == k
+    *n == at.first || (at.onward && *n > at.first)
 }
 
 /// At point `name`, armed: announces it on stderr and waits to be killed.

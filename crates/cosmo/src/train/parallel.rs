@@ -101,7 +101,9 @@ where
     }
     let value = loss.clone().into_scalar::<f32>() as f64;
     let mut scale = at.loss_scale;
-    if scale != 1.0 && shard.index == 0 && super::failpoint::fires("f16-overflow") {
+    // Keyed on the type, not on the scale: halvings pass through 1.
+    let f16 = at.precision == crate::precision::Precision::F16;
+    if f16 && shard.index == 0 && super::failpoint::fires("f16-overflow") {
         scale *= 1e30;
     }
     if scale != 1.0 {
