@@ -161,12 +161,20 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
     let ft = out.finetune.samples_per_s();
     let eval = out.evals.first();
     let threads = bench::threads();
+    // What computed: the devices, opened again (the same ones train used).
+    let names: Vec<String> = cfg
+        .run
+        .open_devices()?
+        .iter()
+        .map(cosmo::device::describe)
+        .collect();
     if a.json {
         println!(
             "{}",
             serde_json::json!({
                 "config": cfg.run.name, "device": cfg.run.device.to_string(),
                 "devices": cfg.run.devices.iter().map(|d| d.to_string()).collect::<Vec<_>>(),
+                "device_names": names,
                 "precision": cfg.run.precision.to_string(),
                 "threads": threads, "steps": a.steps,
                 "batch": cfg.finetune.batch,
@@ -189,6 +197,7 @@ fn train_throughput(a: &Args) -> anyhow::Result<()> {
         "{} on {on} ({} threads, {}), {} steps per phase",
         cfg.run.name, threads, cfg.run.precision, a.steps
     );
+    println!("  on           {}", names.join(" + "));
     if let Some(p) = pre {
         println!(
             "  pretraining  {p:>8.1} samples/s (batch {})",
@@ -255,8 +264,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     println!(
-        "{} on {}, {} threads, {}, medians (ms)",
-        r.model, r.backend, r.threads, r.precision
+        "{} on {} ({}), {} threads, {}, medians (ms)",
+        r.model, r.backend, r.device, r.threads, r.precision
     );
     let rows = [
         (

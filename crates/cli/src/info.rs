@@ -45,11 +45,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(path) => NavModelConfig::from_toml_file(path)?,
         None => args.model.preset(),
     };
-    let info = cosmo::probe::model_info(&cfg, &args.device.open()?);
+    let device = args.device.open()?;
+    let info = cosmo::probe::model_info(&cfg, &device);
+    let on = cosmo::device::describe(&device);
     if args.json {
-        println!("{}", serde_json::to_string(&info)?);
+        let mut json = serde_json::to_value(&info)?;
+        json["device"] = on.into();
+        println!("{json}");
         return Ok(());
     }
+    println!("device                {on}");
     println!(
         "parameters            {:>12} ({:.2} M; {:.2} M with the OG head)",
         info.parameters,

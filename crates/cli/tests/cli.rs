@@ -296,6 +296,22 @@ fn info_prints_the_model_and_refuses_unknown_models_and_bad_configs() {
     assert!(j["macs"].as_u64().unwrap() > 0, "{j}");
     let table = ok(&["info", "--model", "tiny"]).stdout;
     assert!(table.contains(&j["parameters"].to_string()), "{table}");
+    // The device: the CPU's model as /proc/cpuinfo has it, and the
+    // backend's threads.
+    let one = run_with(
+        &["info", "--model", "tiny", "--json"],
+        &[("RAYON_NUM_THREADS", "1")],
+    );
+    let device = one.json_line()["device"].as_str().unwrap().to_string();
+    let model = read(Path::new("/proc/cpuinfo")).lines().find_map(|l| {
+        l.strip_prefix("model name")?
+            .split_once(':')
+            .map(|(_, m)| m.trim().to_string())
+    });
+    if let Some(model) = model {
+        assert_eq!(device, format!("CPU: {model} (1 thread)"));
+    }
+    assert!(table.contains("device                CPU: "), "{table}");
     usage(&["info", "--model", "bogus"], "invalid value 'bogus'");
     let t = Tmp::new("info");
     let missing = t.join("missing.toml");
@@ -1758,6 +1774,101 @@ fn a_gpu_device_needs_the_gpu_build() {
         "--quiet",
     ]);
     assert!(run.join("last.json").is_file());
+}
+
+/// The adapters `vulkaninfo --summary` lists, each (deviceName, deviceType):
+/// the oracle of what a Vulkan device is. Empty without vulkan-tools.
+#[cfg(feature = "gpu")]
+fn vulkan_adapters() -> Vec<(String, String)> {
+    let Ok(out) = std::process::Command::new("vulkaninfo")
+        .arg("--summary")
+        .output()
+    else {
+        return Vec::new();
+    };
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    let field = |l: &str, key: &str| {
+        let (k, v) = l.split_once('=')?;
+        (k.trim() == key).then(|| v.trim().to_string())
+    };
+    let names = text.lines().filter_map(|l| field(l, "deviceName"));
+    let types = text.lines().filter_map(|l| field(l, "deviceType"));
+    names.zip(types).collect()
+}
+
+/// A Vulkan device names its adapter as the driver does, and one that is
+/// not there is an error listing those that are, never cubecl's panic:
+/// plain `vulkan` does not fall back on a software driver, `vulkan:N`
+/// counts discrete GPUs, and a loader that finds no driver says what to
+/// install. Nothing is written for a device that does not open.
+#[cfg(feature = "gpu")]
+#[test]
+fn a_vulkan_device_names_its_adapter_and_a_missing_one_lists_those_there_are() {
+    let adapters = vulkan_adapters();
+    let software = adapters
+        .iter()
+        .find(|(_, ty)| ty.contains("CPU"))
+        .map(|(name, _)| name.clone());
+    let j = ok(&[
+        "info",
+        "--model",
+        "tiny",
+        "--device",
+        "vulkan:cpu",
+        "--json",
+    ])
+    .json_line();
+    let named = j["device"].as_str().unwrap();
+    assert!(named.contains("software driver on the CPU"), "{named}");
+    if let Some(name) = &software {
+        assert!(
+            named.starts_with(name.as_str()),
+            "{named} vs vulkaninfo's {name}"
+        );
+    }
+    let quiet = |o: &Out| {
+        assert!(!o.stderr.contains("panicked"), "{}", o.stderr);
+    };
+    let there = software.clone().unwrap_or_default();
+    quiet(&fails(
+        &["info", "--model", "tiny", "--device", "vulkan:7"],
+        &["device `vulkan:7`", "no discrete GPU number 7", &there],
+    ));
+    if adapters.iter().all(|(_, ty)| ty.contains("CPU")) {
+        let needles = [
+            "device `vulkan`",
+            "no GPU, only a software driver",
+            "vulkan:cpu",
+            &there,
+        ];
+        quiet(&fails(
+            &["info", "--model", "tiny", "--device", "vulkan"],
+            &needles,
+        ));
+        let t = Tmp::new("device_software");
+        let cfg = t.join("tiny.toml");
+        let run = t.join("run");
+        write(&cfg, &preset(&run, 0, 1, 4));
+        let train = ["train", "--config", &arg(&cfg), "--device", "vulkan"];
+        quiet(&fails(&train, &needles));
+        assert!(
+            !run.exists(),
+            "nothing written for a device that does not open"
+        );
+    }
+    let none = run_with(
+        &["info", "--model", "tiny", "--device", "vulkan:cpu"],
+        &[("VK_DRIVER_FILES", "/nonexistent/icd.json")],
+    );
+    assert_eq!(none.code, 1, "{}", none.stderr);
+    quiet(&none);
+    for needle in ["no adapter at all", "libvulkan1", "VK_DRIVER_FILES"] {
+        assert!(
+            none.stderr.contains(needle),
+            "`{needle}` not in {}",
+            none.stderr
+        );
+    }
 }
 
 /// A device without a half type's arithmetic refuses that precision by

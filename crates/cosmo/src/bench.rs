@@ -54,6 +54,9 @@ pub struct BenchReport {
     pub model: String,
     /// `burn-flex` on the CPU, else the device as `--device` spells it.
     pub backend: String,
+    /// What computed: the GPU adapter as its driver names it, or the CPU's
+    /// model ([`crate::device::describe`]).
+    pub device: String,
     /// What the matrix products computed in (`--precision`; see
     /// [`crate::precision`]): f32, f16 or bf16.
     pub precision: String,
@@ -388,6 +391,7 @@ pub fn run(
             DeviceSpec::Cpu => "burn-flex".into(),
             gpu => gpu.to_string(),
         },
+        device: crate::device::describe(&device),
         precision: precision.to_string(),
         threads: threads(),
         repeats: reps,

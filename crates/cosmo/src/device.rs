@@ -10,9 +10,9 @@
 //! tensor ops, the scan as its step-by-step oracle (`crate::scan::naive`).
 //!
 //! Spelled `cpu`, `vulkan`, `vulkan:N` (the N-th discrete GPU), `vulkan:cpu`
-//! (a software driver such as Mesa's lavapipe, which wgpu never picks by
-//! itself), and the same for `wgpu` (Vulkan, Metal or DX12, whichever the
-//! machine has). `vulkan` alone is wgpu's pick, a high-power GPU first, or
+//! (a software driver such as Mesa's lavapipe, only when named), and the
+//! same for `wgpu` (Vulkan, DX12 or OpenGL, whichever the machine has a GPU
+//! on). `vulkan` alone is the first GPU, discrete before integrated, or
 //! what `CUBECL_WGPU_DEFAULT_DEVICE` names. `torch` is LibTorch on the CPU,
 //! `torch:cuda:N` the N-th CUDA device (`torch:cuda` is `torch:cuda:0`).
 
@@ -160,7 +160,11 @@ impl DeviceSpec {
             DeviceSpec::Torch(t) => {
                 #[cfg(feature = "torch")]
                 {
-                    torch::open(t).map(opened::keep).map_err(err)
+                    let what = match t {
+                        TorchDevice::Cpu => "LibTorch on the CPU".to_string(),
+                        TorchDevice::Cuda(n) => format!("LibTorch on CUDA device {n}"),
+                    };
+                    torch::open(t).map(|d| opened::keep((d, what))).map_err(err)
                 }
                 #[cfg(not(feature = "torch"))]
                 {
@@ -202,26 +206,63 @@ pub fn settle() {
     opened::settle();
 }
 
-/// The devices opened beyond the host's, for [`settle`].
+/// What `device` is, for reports and logs: the GPU adapter as its driver
+/// names it (`llvmpipe (LLVM 15.0.6, 256 bits) (software driver on the
+/// CPU; llvmpipe Mesa 22.3.6 (LLVM 15.0.6); Vulkan)`), LibTorch's device,
+/// or the CPU's model and the backend's threads.
+pub fn describe(device: &Device) -> String {
+    if is_cpu(device) {
+        let n = rayon::current_num_threads();
+        return format!(
+            "CPU: {} ({n} thread{})",
+            cpu_model().unwrap_or_else(|| std::env::consts::ARCH.to_string()),
+            if n == 1 { "" } else { "s" }
+        );
+    }
+    #[cfg(any(feature = "gpu", feature = "torch"))]
+    if let Some(what) = opened::described(device) {
+        return what;
+    }
+    format!("{device:?}")
+}
+
+/// The first `model name` of /proc/cpuinfo (Linux on x86 and most Arm).
+fn cpu_model() -> Option<String> {
+    let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    info.lines()
+        .filter_map(|l| l.split_once(':'))
+        .find(|(k, _)| k.trim() == "model name")
+        .map(|(_, v)| v.trim().to_string())
+}
+
+/// The devices opened beyond the host's, with what each is, for [`settle`]
+/// and [`describe`].
 #[cfg(any(feature = "gpu", feature = "torch"))]
 mod opened {
     use std::sync::Mutex;
 
     use burn::prelude::Device;
 
-    static OPENED: Mutex<Vec<Device>> = Mutex::new(Vec::new());
+    static OPENED: Mutex<Vec<(Device, String)>> = Mutex::new(Vec::new());
 
-    pub(super) fn keep(device: Device) -> Device {
+    pub(super) fn keep((device, what): (Device, String)) -> Device {
         let mut all = OPENED.lock().unwrap_or_else(|e| e.into_inner());
-        if !all.contains(&device) {
-            all.push(device.clone());
+        if !all.iter().any(|(d, _)| *d == device) {
+            all.push((device.clone(), what));
         }
         device
     }
 
+    pub(super) fn described(device: &Device) -> Option<String> {
+        let all = OPENED.lock().unwrap_or_else(|e| e.into_inner());
+        all.iter()
+            .find(|(d, _)| d == device)
+            .map(|(_, w)| w.clone())
+    }
+
     pub(super) fn settle() {
         let all = OPENED.lock().unwrap_or_else(|e| e.into_inner());
-        for d in all.iter() {
+        for (d, _) in all.iter() {
             // An error here is one the command already met or reported;
             // what matters at exit is that nothing is still running.
             let _ = d.sync();
@@ -329,33 +370,175 @@ mod gpu {
     use super::{Adapter, DeviceSpec};
     use burn::backend::{WgpuBackend, WgpuDevice, WgpuDeviceKind};
     use burn::prelude::Device;
+    use cubecl::wgpu::{wgpu, AutoGraphicsApi, GraphicsApi};
+    use wgpu::DeviceType;
 
-    pub(super) fn open(spec: DeviceSpec) -> Result<Device, String> {
-        let kind = |a: Adapter| match a {
-            Adapter::Default => WgpuDeviceKind::DefaultDevice,
-            Adapter::Discrete(n) => WgpuDeviceKind::DiscreteGpu(n),
-            Adapter::Cpu => WgpuDeviceKind::Cpu,
-        };
-        // Pinned to Vulkan, with the shader compiler the build has (WGSL
-        // through naga; cubecl's SPIR-V with `gpu-spirv`).
-        let (device, api) = match spec {
-            DeviceSpec::Vulkan(a) => (
-                Device::new(WgpuDevice::new(kind(a)).on(WgpuBackend::Vulkan)),
-                "vulkan",
-            ),
-            DeviceSpec::Wgpu(a) => (
-                Device::new(WgpuDevice::new(kind(a)).on(WgpuBackend::Auto)),
-                "wgpu",
-            ),
+    /// The device `spec` names, opened, and its adapter as the driver
+    /// reports it. The adapter is chosen here, from the list the graphics
+    /// API gives, so that a missing one is an error naming those there are
+    /// (cubecl would panic on a thread of its own), and so that `vulkan`
+    /// never lands on a software driver unless `vulkan:cpu` asks for one.
+    pub(super) fn open(spec: DeviceSpec) -> Result<(Device, String), String> {
+        let (adapter, name, api) = match spec {
+            // `wgpu`: the API cubecl settles on (the first of Vulkan, DX12
+            // and OpenGL with a GPU, else the first with any adapter).
+            DeviceSpec::Vulkan(a) => (a, "vulkan", wgpu::Backend::Vulkan),
+            DeviceSpec::Wgpu(a) => (a, "wgpu", AutoGraphicsApi::backend()),
             other => unreachable!("{other} is not a wgpu device"),
         };
-        super::checked::probed(
-            device,
-            &format!(
-                "check `vulkaninfo --summary` (Debian: vulkan-tools), that libvulkan1 and a \
-                 driver are installed, and for a software driver name it: {api}:cpu"
+        let found = adapters(api);
+        let (kind, info) = pick(adapter, name, &found)?;
+        // Pinned to that API, with the shader compiler the build has (WGSL
+        // through naga; cubecl's SPIR-V with `gpu-spirv`).
+        let device = Device::new(WgpuDevice::new(kind).on(pinned(api)));
+        let hint = "check `vulkaninfo --summary` (Debian: vulkan-tools), that libvulkan1 and a \
+                    driver are installed";
+        let device = super::checked::probed(device, hint)?;
+        Ok((device, describe(info)))
+    }
+
+    /// The adapters of graphics API `api` on this machine.
+    fn adapters(api: wgpu::Backend) -> Vec<wgpu::AdapterInfo> {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+            backends: api.into(),
+            ..wgpu::InstanceDescriptor::new_without_display_handle()
+        });
+        cubecl::future::block_on(instance.enumerate_adapters(api.into()))
+            .iter()
+            .map(wgpu::Adapter::get_info)
+            .collect()
+    }
+
+    fn pinned(api: wgpu::Backend) -> WgpuBackend {
+        match api {
+            wgpu::Backend::Vulkan => WgpuBackend::Vulkan,
+            wgpu::Backend::Metal => WgpuBackend::Metal,
+            wgpu::Backend::Dx12 => WgpuBackend::Dx12,
+            wgpu::Backend::Gl => WgpuBackend::Gl,
+            _ => WgpuBackend::Auto,
+        }
+    }
+
+    /// A default device is the first GPU of the first of these kinds, as
+    /// wgpu's high-performance choice is; never a CPU adapter.
+    const DEFAULT_ORDER: [DeviceType; 4] = [
+        DeviceType::DiscreteGpu,
+        DeviceType::IntegratedGpu,
+        DeviceType::VirtualGpu,
+        DeviceType::Other,
+    ];
+
+    /// cubecl's address of the `n`-th adapter of type `ty` (it counts each
+    /// type from 0, and has one CPU adapter).
+    fn kind((ty, n): (DeviceType, usize)) -> WgpuDeviceKind {
+        match ty {
+            DeviceType::DiscreteGpu => WgpuDeviceKind::DiscreteGpu(n),
+            DeviceType::IntegratedGpu => WgpuDeviceKind::IntegratedGpu(n),
+            DeviceType::VirtualGpu => WgpuDeviceKind::VirtualGpu(n),
+            DeviceType::Other => WgpuDeviceKind::Other(n),
+            DeviceType::Cpu => WgpuDeviceKind::Cpu,
+        }
+    }
+
+    /// The adapter `adapter` names among `found` (those of graphics API
+    /// `api`, spelled as `--device` spells it), and cubecl's address of it.
+    pub(super) fn pick<'a>(
+        adapter: Adapter,
+        api: &str,
+        found: &'a [wgpu::AdapterInfo],
+    ) -> Result<(WgpuDeviceKind, &'a wgpu::AdapterInfo), String> {
+        let nth =
+            |(ty, n): (DeviceType, usize)| found.iter().filter(|a| a.device_type == ty).nth(n);
+        if found.is_empty() {
+            return Err(format!(
+                "no adapter at all: check `vulkaninfo --summary` (Debian: vulkan-tools) and that \
+                 libvulkan1 and a driver are installed (in an NVIDIA container VK_DRIVER_FILES \
+                 may have to name the driver's nvidia_icd.json); for Mesa's software driver \
+                 install mesa-vulkan-drivers and name it: {api}:cpu"
+            ));
+        }
+        let listed = found.iter().map(describe).collect::<Vec<_>>().join("; ");
+        let (choice, missing) = match adapter {
+            Adapter::Discrete(n) => (
+                Some((DeviceType::DiscreteGpu, n)),
+                format!("no discrete GPU number {n} (counted from 0)"),
             ),
-        )
+            Adapter::Cpu => (
+                Some((DeviceType::Cpu, 0)),
+                "no software driver (Debian: mesa-vulkan-drivers)".to_string(),
+            ),
+            Adapter::Default => match overridden()? {
+                Some(choice) => (
+                    Some(choice),
+                    "CUBECL_WGPU_DEFAULT_DEVICE names no adapter here".to_string(),
+                ),
+                None => {
+                    let gpu = DEFAULT_ORDER
+                        .iter()
+                        .map(|&ty| (ty, 0))
+                        .find(|&c| nth(c).is_some());
+                    let why = format!(
+                        "no GPU, only a software driver, which computes on the CPU and more \
+                         slowly than --device cpu; install the GPU's driver, or name the \
+                         software one to use it anyway: {api}:cpu"
+                    );
+                    (gpu, why)
+                }
+            },
+        };
+        choice
+            .and_then(|c| nth(c).map(|a| (kind(c), a)))
+            .ok_or_else(|| format!("{missing}; the adapters here: {listed}"))
+    }
+
+    /// The adapter `CUBECL_WGPU_DEFAULT_DEVICE` names for a default device.
+    fn overridden() -> Result<Option<(DeviceType, usize)>, String> {
+        match std::env::var("CUBECL_WGPU_DEFAULT_DEVICE") {
+            Ok(value) => parse_override(&value).map(Some),
+            Err(_) => Ok(None),
+        }
+    }
+
+    /// cubecl's spelling of an adapter: `Cpu`, `DiscreteGpu(0)`, ...
+    pub(super) fn parse_override(value: &str) -> Result<(DeviceType, usize), String> {
+        if value == "Cpu" {
+            return Ok((DeviceType::Cpu, 0));
+        }
+        let indexed = ["DiscreteGpu", "IntegratedGpu", "VirtualGpu", "Other"];
+        indexed
+            .iter()
+            .zip(DEFAULT_ORDER)
+            .find_map(|(name, ty)| {
+                let n = value
+                    .strip_prefix(name)?
+                    .strip_prefix('(')?
+                    .strip_suffix(')')?;
+                Some((ty, n.parse().ok()?))
+            })
+            .ok_or_else(|| {
+                format!(
+                    "CUBECL_WGPU_DEFAULT_DEVICE = `{value}`: expected Cpu, DiscreteGpu(N), \
+                     IntegratedGpu(N), VirtualGpu(N) or Other(N)"
+                )
+            })
+    }
+
+    /// The adapter's name, then its type, driver and graphics API.
+    pub(super) fn describe(a: &wgpu::AdapterInfo) -> String {
+        let ty = match a.device_type {
+            DeviceType::DiscreteGpu => "discrete GPU",
+            DeviceType::IntegratedGpu => "integrated GPU",
+            DeviceType::VirtualGpu => "virtual GPU",
+            DeviceType::Cpu => "software driver on the CPU",
+            DeviceType::Other => "other adapter",
+        };
+        let driver = [a.driver.as_str(), a.driver_info.as_str()]
+            .iter()
+            .filter(|s| !s.is_empty())
+            .copied()
+            .collect::<Vec<_>>()
+            .join(" ");
+        format!("{} ({ty}; {driver}; {:?})", a.name, a.backend)
     }
 }
 
@@ -462,6 +645,77 @@ mod tests {
             "2.9.0",
         ] {
             assert!(e.contains(want), "{e}");
+        }
+    }
+
+    /// Which adapter each spelling opens on a machine cubecl counts by type:
+    /// `vulkan:N` is the N-th discrete GPU, whatever lies between;
+    /// `vulkan` the first discrete, else integrated; never a CPU adapter
+    /// unless named.
+    #[cfg(feature = "gpu")]
+    #[test]
+    fn an_adapter_is_picked_by_type_and_a_missing_one_lists_those_there_are() {
+        use burn::backend::WgpuDeviceKind as K;
+        use cubecl::wgpu::wgpu::{AdapterInfo, Backend, DeviceType};
+        let adapter = |name: &str, ty| AdapterInfo {
+            name: name.into(),
+            driver: "drv".into(),
+            ..AdapterInfo::new(ty, Backend::Vulkan)
+        };
+        let machine = [
+            adapter("lavapipe", DeviceType::Cpu),
+            adapter("igpu", DeviceType::IntegratedGpu),
+            adapter("gpu0", DeviceType::DiscreteGpu),
+            adapter("gpu1", DeviceType::DiscreteGpu),
+        ];
+        let name = |a: Adapter, found: &[AdapterInfo]| {
+            gpu::pick(a, "vulkan", found).map(|(k, info)| (format!("{k:?}"), info.name.clone()))
+        };
+        let want = |k: K, n: &str| Ok((format!("{k:?}"), n.to_string()));
+        assert_eq!(
+            name(Adapter::Default, &machine),
+            want(K::DiscreteGpu(0), "gpu0")
+        );
+        assert_eq!(
+            name(Adapter::Discrete(1), &machine),
+            want(K::DiscreteGpu(1), "gpu1")
+        );
+        assert_eq!(name(Adapter::Cpu, &machine), want(K::Cpu, "lavapipe"));
+        assert_eq!(
+            name(Adapter::Default, &machine[..2]),
+            want(K::IntegratedGpu(0), "igpu")
+        );
+        let e = name(Adapter::Discrete(2), &machine).unwrap_err();
+        for needle in [
+            "no discrete GPU number 2",
+            "lavapipe (software driver on the CPU; drv; Vulkan)",
+            "gpu1 (discrete GPU",
+        ] {
+            assert!(e.contains(needle), "`{needle}` not in {e}");
+        }
+        let e = name(Adapter::Default, &machine[..1]).unwrap_err();
+        assert!(
+            e.contains("no GPU, only a software driver") && e.contains("vulkan:cpu"),
+            "{e}"
+        );
+        let e = name(Adapter::Cpu, &machine[1..]).unwrap_err();
+        assert!(
+            e.contains("mesa-vulkan-drivers") && e.contains("igpu"),
+            "{e}"
+        );
+        let e = name(Adapter::Default, &[]).unwrap_err();
+        assert!(
+            e.contains("no adapter at all") && e.contains("libvulkan1"),
+            "{e}"
+        );
+        assert_eq!(
+            gpu::parse_override("DiscreteGpu(1)"),
+            Ok((DeviceType::DiscreteGpu, 1))
+        );
+        assert_eq!(gpu::parse_override("Cpu"), Ok((DeviceType::Cpu, 0)));
+        for bad in ["DiscreteGpu", "DiscreteGpu(x)", "cpu", ""] {
+            let e = gpu::parse_override(bad).unwrap_err();
+            assert!(e.contains("expected Cpu, DiscreteGpu(N)"), "{bad}: {e}");
         }
     }
 }
