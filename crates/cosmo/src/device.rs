@@ -397,7 +397,10 @@ mod gpu {
         Ok((device, describe(info)))
     }
 
-    /// The adapters of graphics API `api` on this machine.
+    /// The adapters of graphics API `api` on this machine. The instance is
+    /// gone before the device is set up: cubecl makes its own then (inside
+    /// `probed`), and the Vulkan loader crashes when instances come and go
+    /// on two threads at once.
     fn adapters(api: wgpu::Backend) -> Vec<wgpu::AdapterInfo> {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
             backends: api.into(),
