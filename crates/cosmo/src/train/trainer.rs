@@ -140,12 +140,8 @@ where
         }
     }
     // A run resumed at another precision starts or drops the loss scale.
-    state.loss_scale = match spec.precision {
-        Precision::F16 => state
-            .loss_scale
-            .or(LossScale::for_precision(Precision::F16)),
-        _ => None,
-    };
+    state.loss_scale =
+        LossScale::for_precision(spec.precision).map(|fresh| state.loss_scale.unwrap_or(fresh));
     let dropout = spec.model_config.dropout > 0.0;
     let start = state.step;
     let label = format!("{} {}", spec.run, spec.phase);
